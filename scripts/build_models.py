@@ -619,7 +619,7 @@ def build_one(stem, contract, variant, tok_kind, real, syn, size, out, seed):
 
 
 def build_broken(out):
-    """Models that must be rejected (tests): a renamed input, a wrong shape, a NaN output."""
+    """Models that must be rejected (tests): a renamed input, a wrong shape, a NaN and an inf output."""
     out.mkdir(parents=True, exist_ok=True)
     tiny = SIZES["tiny"]
     g = Graph("renamed_input", 1)
@@ -640,6 +640,15 @@ def build_broken(out):
     y = g.op("Sqrt", [g.op("Add", [g.op("Abs", [y]), g.fconst(neg)])])
     g.output(y, "image_features", F32, ["N", 512])
     save(g.model({"vln.contract": "clip_image", "vln.size": "broken"}), out / "nan_output.onnx")
+    g = Graph("inf_output", 4)
+    x = g.input("rgb", F32, ["N", 3, 224, 224])
+    y = vit(g, x, tiny["vit"], 512, "clip")
+    # (|y| + 1) / 0 for the first feature only: one +inf per row
+    den = np.ones((1, 512), np.float32)
+    den[0, 0] = 0.0
+    y = g.op("Div", [g.op("Add", [g.op("Abs", [y]), g.fconst(np.ones((1, 512), np.float32))]), g.fconst(den)])
+    g.output(y, "image_features", F32, ["N", 512])
+    save(g.model({"vln.contract": "clip_image", "vln.size": "broken"}), out / "inf_output.onnx")
 
 
 def source_stamp(size):

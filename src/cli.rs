@@ -36,6 +36,18 @@ pub enum Command {
     /// Score a config's waypoint predictor at lattice positions along the ground-truth paths
     /// (|Delta|, %Open, d_C, d_H as in FILD-Nav Table 3).
     Waypoints(WaypointsArgs),
+    /// Write the JSON schemas of the results files (run.json, episodes.jsonl records,
+    /// summary.json, baselines, ablation.json), or check that they are current.
+    Schemas(SchemasArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SchemasArgs {
+    #[arg(long, default_value = "docs/schemas")]
+    pub dir: PathBuf,
+    /// Exit 1 when a schema file differs from what this vln writes.
+    #[arg(long)]
+    pub check: bool,
 }
 
 #[derive(Debug, Args)]
@@ -63,8 +75,10 @@ pub enum EpisodesCommand {
     Info {
         path: PathBuf,
     },
-    /// Check an episodes file against its scene captures (or check one capture).
+    /// Check an episodes file against its scene captures, one capture, or every episodes file
+    /// and capture under a folder.
     Validate {
+        /// An episodes file, a scene capture, or a folder (every .mcap under it).
         path: PathBuf,
         /// Where the scene captures are (default: <episodes file dir>/../scenes).
         #[arg(long)]
@@ -109,13 +123,13 @@ pub struct EvalArgs {
 /// What a command that runs episodes may override of its config.
 #[derive(Debug, Args)]
 pub struct RunOverrides {
-    /// Override the config's thread count.
+    /// Override the config's thread count (0 = all cores).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Override the config's output directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Run at most this many episodes per split (a quick look).
+    /// Run at most this many episodes per split (a quick look; at least 1).
     #[arg(long)]
     pub limit: Option<usize>,
     /// No progress bars.
@@ -145,7 +159,8 @@ pub struct MetricsArgs {
 
 #[derive(Debug, Args)]
 pub struct RegressArgs {
-    /// The committed summary.json to compare against.
+    /// The baseline: a committed baseline file (`--update` writes one), or another run's
+    /// folder or summary.json.
     #[arg(long)]
     pub baseline: PathBuf,
     /// The new run: its directory or its summary.json.
@@ -164,9 +179,17 @@ pub struct RegressArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum ModelsCommand {
-    /// Load every model in a directory, check its contract, time one call.
+    /// Check a model folder: every model an agent needs is there, loads against its contract
+    /// and runs once (text encoders on tokenised text); every other .onnx is checked too.
     Check {
         dir: PathBuf,
+        /// The agent whose models must be there (default: etpnav's, the backbone every
+        /// learned pipeline loads); see --config.
+        #[arg(long, conflicts_with = "config")]
+        agent: Option<String>,
+        /// An eval config: check the models its agent with its options needs.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Path of libonnxruntime.so (default: ORT_DYLIB_PATH, then .venv).
         #[arg(long)]
         ort_library: Option<PathBuf>,

@@ -9,6 +9,7 @@
 
 pub mod agents;
 pub mod env;
+pub mod exit_codes;
 pub mod format;
 pub mod geometry;
 pub mod maps;
@@ -17,5 +18,6 @@ pub mod models;
 pub mod nav;
 pub mod profile;
 pub mod report;
+pub mod results;
 pub mod run;
 pub mod synth;

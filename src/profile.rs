@@ -80,11 +80,65 @@ impl SensorProfile {
         }
     }
 
+    /// The settings a replay can run with: every number finite and in a range where the motion
+    /// and the cameras make sense (a zero turn angle would make a turning agent spin forever;
+    /// image sizes bound what a view allocates).
+    pub fn check(&self) -> Result<(), String> {
+        const MAX_IMAGE: u32 = 4096;
+        for (what, v) in [("rgb_width", self.rgb_width), ("rgb_height", self.rgb_height), ("depth_width", self.depth_width), ("depth_height", self.depth_height)] {
+            if v == 0 || v > MAX_IMAGE {
+                return Err(format!("{what} {v} is outside 1..={MAX_IMAGE}"));
+            }
+        }
+        let in_range = |what: &str, v: f64, lo: f64, hi: f64, lo_open: bool| {
+            let ok = v.is_finite() && if lo_open { v > lo } else { v >= lo } && v <= hi;
+            if ok { Ok(()) } else { Err(format!("{what} {v} is outside {}{lo}, {hi}]", if lo_open { "(" } else { "[" })) }
+        };
+        in_range("hfov_deg", self.hfov_deg, 0.0, 179.0, true)?;
+        in_range("turn_angle_deg", self.turn_angle_deg, 0.0, 180.0, true)?;
+        in_range("forward_step", self.forward_step, 0.0, 5.0, true)?;
+        in_range("sensor_height", self.sensor_height, 0.0, 10.0, false)?;
+        in_range("agent_radius", self.agent_radius, 0.0, 2.0, false)?;
+        in_range("agent_height", self.agent_height, 0.0, 10.0, false)?;
+        in_range("min_depth", self.min_depth, 0.0, 1000.0, false)?;
+        in_range("max_depth", self.max_depth, 0.0, 1000.0, true)?;
+        if self.min_depth >= self.max_depth {
+            return Err(format!("min_depth {} is not below max_depth {}", self.min_depth, self.max_depth));
+        }
+        if !matches!(self.depth_unit.as_str(), "normalized" | "metres") {
+            return Err(format!("depth_unit `{}`: expected \"normalized\" or \"metres\"", self.depth_unit));
+        }
+        Ok(())
+    }
+
     pub fn turn_angle(&self) -> f64 {
         self.turn_angle_deg.to_radians()
     }
 
     pub fn hfov(&self) -> f64 {
         self.hfov_deg.to_radians()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_profiles_pass_and_degenerate_ones_fail_naming_the_field() {
+        SensorProfile::r2r_ce().check().unwrap();
+        SensorProfile::rxr_ce().check().unwrap();
+        let mut p = SensorProfile::r2r_ce();
+        p.turn_angle_deg = 0.0;
+        assert!(p.check().unwrap_err().contains("turn_angle_deg"));
+        let mut p = SensorProfile::r2r_ce();
+        p.rgb_width = 1 << 20;
+        assert!(p.check().unwrap_err().contains("rgb_width"));
+        let mut p = SensorProfile::r2r_ce();
+        p.forward_step = f64::NAN;
+        assert!(p.check().unwrap_err().contains("forward_step"));
+        let mut p = SensorProfile::r2r_ce();
+        p.min_depth = 20.0;
+        assert!(p.check().unwrap_err().contains("min_depth"));
     }
 }

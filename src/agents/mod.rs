@@ -53,6 +53,46 @@ pub struct BuildContext {
     /// Episode workers running agents concurrently.
     pub workers: usize,
     pub seed: u64,
+    /// `runtime.library`: the libonnxruntime.so to load (None: ORT_DYLIB_PATH, then .venv).
+    pub ort_library: Option<std::path::PathBuf>,
+    /// Every model the factory loads is logged here, for the run's record.
+    pub models: ModelLog,
+}
+
+impl BuildContext {
+    pub fn new(threads: usize, seed: u64) -> Self {
+        BuildContext { threads, workers: threads, seed, ort_library: None, models: ModelLog::default() }
+    }
+}
+
+/// The models a factory loaded (path, contract, `vln.*` metadata, digest), shared by the
+/// clones of a [`BuildContext`].
+#[derive(Debug, Clone, Default)]
+pub struct ModelLog(std::sync::Arc<std::sync::Mutex<Vec<crate::results::ModelInfo>>>);
+
+impl ModelLog {
+    pub fn record(&self, model: &crate::models::Model) {
+        use sha2::Digest;
+        let sha256 = std::fs::read(&model.path).map(|b| crate::results::hex(&sha2::Sha256::digest(&b))).unwrap_or_default();
+        let info = crate::results::ModelInfo {
+            path: model.path.display().to_string(),
+            sha256,
+            contract: model.contract.name.to_string(),
+            size: model.meta("vln.size").unwrap_or("").to_string(),
+            variant: model.meta("vln.variant").unwrap_or("").to_string(),
+        };
+        let mut v = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if !v.iter().any(|m| m.path == info.path) {
+            v.push(info);
+        }
+    }
+
+    /// The logged models, sorted by path.
+    pub fn models(&self) -> Vec<crate::results::ModelInfo> {
+        let mut v = self.0.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        v.sort_by(|a, b| a.path.cmp(&b.path));
+        v
+    }
 }
 
 /// Build the agent a config names. `options` is the config's `[agent]` table minus `name`.

@@ -14,14 +14,14 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
             let secs = start.elapsed().as_secs_f64();
             let capture_bytes: u64 = report.captures.iter().map(|p| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)).sum();
             let episode_bytes: u64 = report.episode_files.iter().map(|p| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)).sum();
-            println!("| figure | value |\n|---|---|");
-            println!("| threads | {threads} |");
-            println!("| synth wall time | {secs:.1} s |");
-            println!("| scene captures | {} ({:.1} MB) |", report.captures.len(), capture_bytes as f64 / 1e6);
-            println!("| lattice nodes | {} |", report.lattice_nodes);
-            println!("| bytes per lattice node | {:.0} |", capture_bytes as f64 / report.lattice_nodes.max(1) as f64);
-            println!("| episodes | {} in {} files ({:.2} MB) |", report.episodes, report.episode_files.len(), episode_bytes as f64 / 1e6);
-            println!("| lattice nodes per second | {:.1} |", report.lattice_nodes as f64 / secs);
+            outln!("| figure | value |\n|---|---|");
+            outln!("| threads | {threads} |");
+            outln!("| synth wall time | {secs:.1} s |");
+            outln!("| scene captures | {} ({:.1} MB) |", report.captures.len(), capture_bytes as f64 / 1e6);
+            outln!("| lattice nodes | {} |", report.lattice_nodes);
+            outln!("| bytes per lattice node | {:.0} |", capture_bytes as f64 / report.lattice_nodes.max(1) as f64);
+            outln!("| episodes | {} in {} files ({:.2} MB) |", report.episodes, report.episode_files.len(), episode_bytes as f64 / 1e6);
+            outln!("| lattice nodes per second | {:.1} |", report.lattice_nodes as f64 / secs);
         }
         BenchCommand::Views { capture, samples } => {
             let open_start = Instant::now();
@@ -49,23 +49,23 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 v.sort_by(f64::total_cmp);
                 v[v.len() / 2]
             };
-            println!("| figure | value |\n|---|---|");
-            println!("| capture | {} ({n} nodes) |", capture.display());
-            println!("| open (summary, metadata, maps) | {open_ms:.1} ms |");
-            println!("| decode one node's cube (median) | {:.2} ms |", med(&mut cube_ms));
-            println!("| fetch one RGB + depth view by (node, heading) (median) | {:.2} ms |", med(&mut view_ms));
-            println!("| chunks read per fetch | {:.2} |", chunks as f64 / samples as f64);
+            outln!("| figure | value |\n|---|---|");
+            outln!("| capture | {} ({n} nodes) |", capture.display());
+            outln!("| open (summary, metadata, maps) | {open_ms:.1} ms |");
+            outln!("| decode one node's cube (median) | {:.2} ms |", med(&mut cube_ms));
+            outln!("| fetch one RGB + depth view by (node, heading) (median) | {:.2} ms |", med(&mut view_ms));
+            outln!("| chunks read per fetch | {:.2} |", chunks as f64 / samples as f64);
         }
         BenchCommand::Eval { configs, threads } => {
-            println!("| config | agent | episodes | threads | wall s | episodes/s | rows (split: SR, SPL) |\n|---|---|---:|---:|---:|---:|---|");
+            outln!("| config | agent | episodes | threads | wall s | episodes/s | rows (split: SR, SPL) |\n|---|---|---:|---:|---:|---:|---|");
             for path in configs {
                 let cfg = vln::run::EvalConfig::load(&path)?;
                 let dir = tempfile_dir()?;
                 let opts = vln::run::eval::RunOptions { threads, out: Some(dir.clone()), ..Default::default() };
-                let o = vln::run::eval::run_eval(&cfg, &opts)?;
+                let o = vln::run::eval::run_eval(&cfg, &opts, &vln::run::progress::Silent)?;
                 let s = &o.summary;
                 let rows: Vec<String> = s.rows.iter().map(|r| format!("{} {}{}: {:.1}, {:.1}", r.dataset, r.split, r.language.as_ref().map(|l| format!(" {l}")).unwrap_or_default(), 100.0 * r.summary.sr, 100.0 * r.summary.spl)).collect();
-                println!("| {} | {} | {} | {} | {:.2} | {:.1} | {} |", path.display(), s.agent, s.episodes_run, s.threads, s.wall_seconds, s.episodes_per_second, rows.join("; "));
+                outln!("| {} | {} | {} | {} | {:.2} | {:.1} | {} |", path.display(), s.agent, s.episodes_run, s.threads, s.wall_seconds, s.episodes_per_second, rows.join("; "));
                 let _ = std::fs::remove_dir_all(&dir);
             }
         }
@@ -75,9 +75,9 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 opts.threads = t;
             }
             let rows = vln::models::check::bench_encoders(&models, &opts, &batches, iters)?;
-            println!("| model | batch | intra-op threads | ms/call | ms/view |\n|---|---:|---:|---:|---:|");
+            outln!("| model | batch | intra-op threads | ms/call | ms/view |\n|---|---:|---:|---:|---:|");
             for r in rows {
-                println!("| {} | {} | {} | {:.2} | {:.2} |", r.model, r.batch, r.threads, r.ms_per_call, r.ms_per_view);
+                outln!("| {} | {} | {} | {:.2} | {:.2} |", r.model, r.batch, r.threads, r.ms_per_call, r.ms_per_view);
             }
         }
     }
@@ -86,7 +86,5 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
 
 /// A scratch directory under target/ for benchmark runs (removed afterwards).
 fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
-    let d = std::path::PathBuf::from("target/bench-runs").join(vln::run::eval::utc_stamp());
-    std::fs::create_dir_all(&d)?;
-    Ok(d)
+    Ok(vln::run::folder::create_unique(std::path::Path::new("target/bench-runs"), &vln::run::eval::utc_stamp())?)
 }

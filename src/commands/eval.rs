@@ -1,3 +1,4 @@
+use super::progress::Progress;
 use super::ExitStatus;
 use crate::cli::EvalArgs;
 use vln::report::run_table;
@@ -6,13 +7,13 @@ use vln::run::EvalConfig;
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<ExitStatus> {
     let cfg = EvalConfig::load(&args.config)?;
-    let opts = RunOptions { resume: args.resume, threads: args.run.threads, out: args.run.out, limit: args.run.limit, progress: !args.run.quiet };
-    let outcome = run_eval(&cfg, &opts)?;
+    let opts = RunOptions { resume: args.resume, threads: args.run.threads, out: args.run.out, limit: args.run.limit };
+    let outcome = run_eval(&cfg, &opts, &Progress::new(args.run.quiet))?;
     let s = &outcome.summary;
     if cfg.output.print_table {
-        println!("{}", run_table(s).markdown());
+        outln!("{}", run_table(s).markdown());
     }
-    println!(
+    outln!(
         "{} episodes in {:.1} s ({:.1} episodes/s, {} threads); results in {}",
         s.episodes_run,
         s.wall_seconds,

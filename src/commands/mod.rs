@@ -1,35 +1,80 @@
 //! One function per command; each returns the exit status it ends with.
 
+/// `println!` that returns an error instead of panicking when stdout is closed, so that
+/// `vln ... | head` ends quietly (main treats a broken pipe as done).
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)?
+    }};
+}
+
+/// `print!`, likewise.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout().lock(), $($arg)*)?
+    }};
+}
+
+/// `eprintln!` that never panics (a closed stderr loses the message, nothing else).
+macro_rules! errln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
+    }};
+}
+
 mod ablate;
 mod bench;
 mod episodes;
 mod eval;
 mod metrics;
 mod models;
+mod progress;
 mod regress;
 mod synth;
 mod table;
 mod waypoints;
 
 use crate::cli::{Cli, Command};
+use vln::exit_codes;
 
-/// 0: done; 1: the command ran and its check failed (a regression, an invalid file);
-/// 2: it could not run (bad input, config, missing file or library).
+/// How a command that ran ends: done, or its check failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ExitStatus {
     Success,
+    /// The command ran and found what it checks for (exit 1).
     Failure,
-    Error,
 }
 
-impl From<ExitStatus> for std::process::ExitCode {
-    fn from(s: ExitStatus) -> Self {
-        match s {
-            ExitStatus::Success => 0.into(),
-            ExitStatus::Failure => 1.into(),
-            ExitStatus::Error => 2.into(),
+impl ExitStatus {
+    pub fn code(self) -> i32 {
+        match self {
+            ExitStatus::Success => exit_codes::SUCCESS,
+            ExitStatus::Failure => exit_codes::CHECK_FAILED,
         }
     }
+}
+
+/// A command-line value that is out of range (exit 2, like clap's own usage errors).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// The exit code for an error a command returned (see `vln::exit_codes`).
+pub fn exit_code_of(err: &anyhow::Error) -> i32 {
+    use vln::run::config::ConfigError;
+    use vln::run::eval::EvalError;
+    for cause in err.chain() {
+        if cause.downcast_ref::<UsageError>().is_some() || matches!(cause.downcast_ref::<ConfigError>(), Some(ConfigError::Override(_))) {
+            return exit_codes::USAGE;
+        }
+        if cause.downcast_ref::<EvalError>().is_some_and(EvalError::after_start) {
+            return exit_codes::RUN_FAILED;
+        }
+    }
+    exit_codes::BAD_INPUT
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
@@ -44,13 +89,37 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Table(args) => table::table(args),
         Command::Ablate(args) => ablate::ablate(args),
         Command::Waypoints(args) => waypoints::waypoints(args),
+        Command::Schemas(args) => schemas(args),
     }
 }
 
-/// Size rayon's global pool once per process.
+/// Size rayon's global pool once per process (`vln synth`); 0 or absent: all cores.
 pub fn init_threads(threads: Option<usize>) -> anyhow::Result<usize> {
-    let n = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+    let n = vln::run::config::resolve_threads(threads.unwrap_or(0)).map_err(|e| UsageError(format!("--threads {e}")))?;
     // A second call (tests in one process) keeps the first pool; that only affects speed.
     let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     Ok(n)
+}
+
+/// `vln schemas`: write (or check) the JSON schemas of the results files.
+fn schemas(args: crate::cli::SchemasArgs) -> anyhow::Result<ExitStatus> {
+    let mut stale = Vec::new();
+    for (name, schema) in vln::results::schemas() {
+        let path = args.dir.join(name);
+        let text = serde_json::to_string_pretty(&schema)? + "\n";
+        if args.check {
+            if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {
+                stale.push(path.display().to_string());
+            }
+        } else {
+            std::fs::create_dir_all(&args.dir).map_err(|e| anyhow::anyhow!("{}: {e}", args.dir.display()))?;
+            vln::results::io::write_atomic(&path, text.as_bytes())?;
+            outln!("wrote {}", path.display());
+        }
+    }
+    if !stale.is_empty() {
+        errln!("out of date (run `vln schemas --dir {}`): {}", args.dir.display(), stale.join(", "));
+        return Ok(ExitStatus::Failure);
+    }
+    Ok(ExitStatus::Success)
 }

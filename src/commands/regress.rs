@@ -1,38 +1,52 @@
-use super::ExitStatus;
+use super::{ExitStatus, UsageError};
 use crate::cli::RegressArgs;
-use anyhow::Context;
-use vln::run::eval::load_summary;
-use vln::run::regress::{baseline_of_run, compare, successes, Baseline};
+use vln::results::{io::write_json, FormatVersion};
+use vln::run::regress::{baseline_of_run, check_tolerance, compare, load_baseline, run_dir_of};
 
 pub fn regress(args: RegressArgs) -> anyhow::Result<ExitStatus> {
-    let run_dir = if args.run.is_dir() { args.run.clone() } else { args.run.parent().map(|p| p.to_path_buf()).unwrap_or_default() };
+    let tolerance = check_tolerance("--tolerance", args.tolerance).map_err(UsageError)?;
+    let distance_tolerance = check_tolerance("--distance-tolerance", args.distance_tolerance).map_err(UsageError)?;
+    let run_dir = run_dir_of(&args.run);
+    // The run as a baseline: its summary and records, which must all be one run's.
+    let run = baseline_of_run(&run_dir)?;
     if args.update {
-        let b = baseline_of_run(&run_dir)?;
-        if let Some(dir) = args.baseline.parent() {
-            std::fs::create_dir_all(dir)?;
+        if let Some(dir) = args.baseline.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
         }
-        std::fs::write(&args.baseline, serde_json::to_string_pretty(&b)? + "\n").with_context(|| args.baseline.display().to_string())?;
-        println!("wrote baseline {} from {}", args.baseline.display(), run_dir.display());
+        write_json(&args.baseline, &run)?;
+        outln!("wrote baseline {} from {} (format {}, {} episodes)", args.baseline.display(), run_dir.display(), FormatVersion::CURRENT, run.success.len());
         return Ok(ExitStatus::Success);
     }
-    let text = std::fs::read_to_string(&args.baseline).with_context(|| format!("baseline {}", args.baseline.display()))?;
-    let base: Baseline = serde_json::from_str(&text).with_context(|| format!("baseline {}", args.baseline.display()))?;
-    let run = load_summary(&run_dir)?;
-    let cmp = compare(&base, &run, &successes(&run_dir)?, args.tolerance, args.distance_tolerance);
+    let base = load_baseline(&args.baseline)?;
+    let cmp = compare(&base, &run.summary, &run.success, tolerance, distance_tolerance);
     for f in &cmp.moved {
-        println!("MOVED  {} {}: baseline {:.4}, run {:.4}", f.row, f.metric, f.baseline, f.run);
+        outln!("MOVED    {} {}: baseline {:.4}, run {:.4}", f.row, f.metric, f.baseline, f.run);
     }
     for r in &cmp.missing_rows {
-        println!("MISSING row {r}");
+        outln!("MISSING  row {r}");
     }
     for (k, b, r) in &cmp.flipped {
-        println!("EPISODE {k}: success {b} -> {r}");
+        outln!("FLIPPED  episode {k}: success {b} -> {r}");
+    }
+    for k in &cmp.missing_episodes {
+        outln!("MISSING  episode {k}: in the baseline, not scored in the run");
+    }
+    for k in &cmp.new_episodes {
+        outln!("NEW      episode {k}: scored in the run, not in the baseline");
     }
     if cmp.passed() {
-        println!("regress: {} rows within tolerance of {}", base.summary.rows.len(), args.baseline.display());
+        outln!("regress: {} rows and {} episodes match {}", base.summary.rows.len(), base.success.len(), args.baseline.display());
         Ok(ExitStatus::Success)
     } else {
-        println!("regress: {} metrics moved beyond tolerance", cmp.moved.len() + cmp.missing_rows.len());
+        outln!(
+            "regress: FAILED against {}: {} metrics moved, {} rows missing, {} episodes flipped, {} missing, {} new",
+            args.baseline.display(),
+            cmp.moved.len(),
+            cmp.missing_rows.len(),
+            cmp.flipped.len(),
+            cmp.missing_episodes.len(),
+            cmp.new_episodes.len()
+        );
         Ok(ExitStatus::Failure)
     }
 }

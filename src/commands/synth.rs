@@ -21,7 +21,7 @@ pub fn synth(args: SynthArgs) -> anyhow::Result<ExitStatus> {
         bar.inc(1);
     })?;
     bar.finish_and_clear();
-    println!(
+    outln!(
         "synth: {} scene captures ({} lattice nodes), {} episodes files ({} episodes) under {} in {:.1} s",
         report.captures.len(),
         report.lattice_nodes,

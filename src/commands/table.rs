@@ -1,37 +1,37 @@
-use super::ExitStatus;
+use super::{ExitStatus, UsageError};
 use crate::cli::{TableArgs, TableFormat};
 use anyhow::Context;
 use vln::report::paper::{self, Provenance};
 use vln::report::Table;
 use vln::run::ablate::{self, ABLATION_FILE};
-use vln::run::eval::load_summary;
+use vln::results::io::load_summary;
 
 /// `vln table`: a paper table alone, or a run or an ablation beside it.
 pub fn table(args: TableArgs) -> anyhow::Result<ExitStatus> {
     let papers = paper::load_dir(&args.references)?;
     if args.list {
         for p in &papers {
-            println!("{} ({}, agent `{}`)", p.paper.name, p.paper.id, p.paper.pipeline);
+            outln!("{} ({}, agent `{}`)", p.paper.name, p.paper.id, p.paper.pipeline);
             for t in &p.tables {
-                println!("  Table {:<4} {:<10} {:>2} rows  {}", t.number, format!("{:?}", t.kind).to_lowercase(), t.rows.len(), t.caption);
+                outln!("  Table {:<4} {:<10} {:>2} rows  {}", t.number, format!("{:?}", t.kind).to_lowercase(), t.rows.len(), t.caption);
             }
         }
         return Ok(ExitStatus::Success);
     }
     let out = match &args.run {
         None => {
-            let name = args.paper.as_deref().context("give --run DIR, or --paper NAME to print a paper's table, or --list")?;
+            let name = args.paper.as_deref().ok_or_else(|| UsageError("give --run DIR, or --paper NAME to print a paper's table, or --list".into()))?;
             let p = paper::find_paper(&papers, name)?;
-            let t = paper::find_table(p, args.table.as_deref().context("--paper without --run needs --table")?)?;
+            let t = paper::find_table(p, args.table.as_deref().ok_or_else(|| UsageError("--paper without --run needs --table".into()))?)?;
             paper::reported_table(&p.paper, t)
         }
         Some(dir) if dir.join(ABLATION_FILE).exists() || dir.file_name().is_some_and(|n| n == ABLATION_FILE) => {
             let a = ablate::load_ablation(dir)?;
-            let name = args.paper.clone().or(a.paper.clone()).context("the ablation names no paper; give --paper")?;
+            let name = args.paper.clone().or(a.paper.clone()).ok_or_else(|| UsageError("the ablation names no paper; give --paper".into()))?;
             let p = paper::find_paper(&papers, &name)?;
             let t = match args.table.as_deref().or(a.table.as_deref()) {
                 Some(n) => paper::find_table(p, n)?,
-                None => anyhow::bail!("the ablation names no paper table; give --table"),
+                None => return Err(UsageError("the ablation names no paper table; give --table".into()).into()),
             };
             ablate::beside_paper(&a, &p.paper, t)
         }
@@ -49,8 +49,7 @@ pub fn table(args: TableArgs) -> anyhow::Result<ExitStatus> {
                 });
             let p = match &args.paper {
                 Some(n) => paper::find_paper(&papers, n)?,
-                None => paper::paper_for_agent(&papers, &summary.agent)
-                    .with_context(|| format!("agent `{}` implements none of the papers; give --paper", summary.agent))?,
+                None => paper::paper_for_agent(&papers, &summary.agent).ok_or_else(|| UsageError(format!("agent `{}` implements none of the papers; give --paper", summary.agent)))?,
             };
             let t = match &args.table {
                 Some(n) => paper::find_table(p, n)?,
@@ -71,8 +70,8 @@ fn emit(t: &Table, format: TableFormat, out: Option<&std::path::Path>) -> anyhow
         TableFormat::Both => format!("{}\n{}", t.markdown(), t.latex()),
     };
     match out {
-        Some(path) => std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?,
-        None => print!("{text}"),
+        Some(path) => vln::results::io::write_atomic(path, text.as_bytes())?,
+        None => out!("{text}"),
     }
     Ok(())
 }

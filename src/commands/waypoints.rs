@@ -7,7 +7,7 @@ pub fn waypoints(args: WaypointsArgs) -> anyhow::Result<ExitStatus> {
     let cfg = EvalConfig::load(&args.config)?;
     let opts = WaypointsOptions { threads: args.threads, out: args.out, limit: args.limit };
     let (dir, report) = run_waypoints(&cfg, &opts)?;
-    println!("{}", markdown(&report));
-    println!("{} positions; results in {}", report.positions.len(), dir.display());
+    outln!("{}", markdown(&report));
+    outln!("{} positions; results in {}", report.positions.len(), dir.display());
     Ok(ExitStatus::Success)
 }

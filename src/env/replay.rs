@@ -12,7 +12,7 @@ use crate::profile::SensorProfile;
 use serde::{Deserialize, Serialize};
 
 /// VLN-CE's low-level action space.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum Action {
     Stop,
@@ -22,7 +22,7 @@ pub enum Action {
 }
 
 /// Why an episode ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EndReason {
     Stopped,
@@ -225,7 +225,7 @@ impl<'a> ReplayEnv<'a> {
             positions: self.positions.clone(),
             stop_called: self.stopped,
             steps: self.steps,
-            collisions: self.collisions,
+            collisions: Some(self.collisions),
             snap_distances: self.snap_distances.clone(),
         }
     }

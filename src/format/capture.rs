@@ -5,22 +5,20 @@
 use super::channels::*;
 use super::cubemap::{self, Channels, CubeFace, CubeFaces, PinholeView, FACES};
 use super::error::FormatError;
+use super::mcap_io::{foxglove_pose, timestamp, McapIn, McapOut};
 use crate::geometry::Point3;
 use crate::nav::graph::NavGraph;
 use crate::nav::NavMap;
 use crate::profile::SensorProfile;
-use foxglove::messages::{
-    packed_element_field::NumericType, CompressedImage, Grid, PackedElementField, Pose, PoseInFrame, Quaternion,
-    RawImage, Timestamp, Vector2, Vector3,
-};
-use foxglove::{Decode, Encode};
-use mcap::records::MessageHeader;
+use foxglove::messages::{packed_element_field::NumericType, CompressedImage, Grid, PackedElementField, PoseInFrame, RawImage, Vector2};
+use foxglove::Decode;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// The largest cube face a reader accepts (a 4096 px face is 32 MB of depth alone).
+pub const MAX_FACE_SIZE: u32 = 4096;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -74,98 +72,6 @@ pub struct SceneHeader {
     pub navmaps: Vec<NavMap>,
     pub graph: NavGraph,
     pub lattice: Lattice,
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> FormatError + '_ {
-    move |source| FormatError::Io { path: path.to_path_buf(), source }
-}
-
-fn mcap_err(path: &Path) -> impl FnOnce(mcap::McapError) -> FormatError + '_ {
-    move |source| FormatError::Mcap { path: path.to_path_buf(), source }
-}
-
-/// JSON schema text for a record type, as MCAP's `jsonschema` encoding wants it.
-pub(crate) fn json_schema_of<T: JsonSchema>() -> Vec<u8> {
-    serde_json::to_vec(&schemars::schema_for!(T)).unwrap_or_default()
-}
-
-pub(crate) fn timestamp(ns: u64) -> Timestamp {
-    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
-}
-
-pub(crate) fn foxglove_pose(p: Point3, q: [f64; 4]) -> Pose {
-    Pose {
-        position: Some(Vector3 { x: p[0], y: p[1], z: p[2] }),
-        orientation: Some(Quaternion { x: q[0], y: q[1], z: q[2], w: q[3] }),
-    }
-}
-
-/// Writes MCAP files with foxglove protobuf and JSON channels.
-pub(crate) struct McapOut {
-    pub path: PathBuf,
-    tmp: PathBuf,
-    pub writer: mcap::Writer<BufWriter<File>>,
-    channels: HashMap<String, u16>,
-    sequence: u32,
-}
-
-impl McapOut {
-    /// Starts writing to a temporary file beside `path`; `finish` renames it into place, so an
-    /// interrupted writer never leaves a half file under the real name.
-    pub fn create(path: &Path, profile: &str, one_chunk_per_flush: bool) -> Result<Self, FormatError> {
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(io_err(path))?;
-        }
-        let tmp = path.with_extension("mcap.partial");
-        let file = File::create(&tmp).map_err(io_err(path))?;
-        let mut opts = mcap::WriteOptions::new().profile(profile).library("vln").compression(Some(mcap::Compression::Zstd));
-        if one_chunk_per_flush {
-            opts = opts.chunk_size(None);
-        }
-        let writer = opts.create(BufWriter::new(file)).map_err(mcap_err(path))?;
-        Ok(Self { path: path.to_path_buf(), tmp, writer, channels: HashMap::new(), sequence: 0 })
-    }
-
-    fn channel(&mut self, topic: &str, schema_name: &str, schema_encoding: &str, schema: &[u8], encoding: &str) -> Result<u16, FormatError> {
-        if let Some(&id) = self.channels.get(topic) {
-            return Ok(id);
-        }
-        let sid = self.writer.add_schema(schema_name, schema_encoding, schema).map_err(mcap_err(&self.path))?;
-        let id = self.writer.add_channel(sid, topic, encoding, &BTreeMap::new()).map_err(mcap_err(&self.path))?;
-        self.channels.insert(topic.to_string(), id);
-        Ok(id)
-    }
-
-    fn write_raw(&mut self, channel_id: u16, log_time: u64, data: &[u8]) -> Result<(), FormatError> {
-        self.sequence += 1;
-        let header = MessageHeader { channel_id, sequence: self.sequence, log_time, publish_time: log_time };
-        self.writer.write_to_known_channel(&header, data).map_err(mcap_err(&self.path))
-    }
-
-    pub fn write_proto<M: Encode>(&mut self, topic: &str, log_time: u64, msg: &M) -> Result<(), FormatError> {
-        let schema = M::get_schema().ok_or_else(|| FormatError::bad(&self.path, topic, "message type has no schema"))?;
-        let id = self.channel(topic, &schema.name, &schema.encoding, &schema.data, &M::get_message_encoding())?;
-        let mut buf = Vec::with_capacity(msg.encoded_len().unwrap_or(1024));
-        msg.encode(&mut buf).map_err(|e| FormatError::bad(&self.path, topic, e))?;
-        self.write_raw(id, log_time, &buf)
-    }
-
-    pub fn write_json<T: Serialize + JsonSchema>(&mut self, topic: &str, schema_name: &str, log_time: u64, value: &T) -> Result<(), FormatError> {
-        let id = self.channel(topic, schema_name, "jsonschema", &json_schema_of::<T>(), "json")?;
-        let data = serde_json::to_vec(value).map_err(|e| FormatError::bad(&self.path, topic, e))?;
-        self.write_raw(id, log_time, &data)
-    }
-
-    /// Ends the current chunk, so the next message starts a new one.
-    pub fn end_chunk(&mut self) -> Result<(), FormatError> {
-        self.writer.flush().map_err(mcap_err(&self.path))
-    }
-
-    pub fn finish(mut self) -> Result<(), FormatError> {
-        self.writer.finish().map_err(mcap_err(&self.path))?;
-        drop(self.writer);
-        std::fs::rename(&self.tmp, &self.path).map_err(io_err(&self.path))
-    }
 }
 
 fn navmap_grid(map: &NavMap) -> Grid {
@@ -263,59 +169,6 @@ impl CaptureWriter {
     }
 }
 
-/// A memory-mapped MCAP file with its summary: the shared reading machinery.
-pub(crate) struct McapIn {
-    pub path: PathBuf,
-    pub mmap: memmap2::Mmap,
-    pub summary: mcap::read::Summary,
-}
-
-impl McapIn {
-    pub fn open(path: &Path) -> Result<Self, FormatError> {
-        let file = File::open(path).map_err(io_err(path))?;
-        // SAFETY: the file is opened read-only and vln never writes a file it is reading; a file
-        // changed underneath by another program would show up as a decode error, not UB in safe
-        // code paths that copy out of the map.
-        let mmap = unsafe { memmap2::Mmap::map(&file) }.map_err(io_err(path))?;
-        let summary = mcap::read::Summary::read(&mmap).map_err(mcap_err(path))?.ok_or_else(|| FormatError::NoSummary { path: path.to_path_buf() })?;
-        Ok(Self { path: path.to_path_buf(), mmap, summary })
-    }
-
-    pub fn topic_id(&self, topic: &str) -> Option<u16> {
-        self.summary.channels.values().find(|c| c.topic == topic).map(|c| c.id)
-    }
-
-    pub fn require_topic(&self, topic: &str) -> Result<u16, FormatError> {
-        self.topic_id(topic).ok_or_else(|| FormatError::MissingChannel { path: self.path.clone(), topic: topic.into() })
-    }
-
-    /// Messages of the chunks whose time range contains `t`, as (topic, data) pairs.
-    pub fn messages_at(&self, t: u64) -> Result<Vec<(String, Vec<u8>)>, FormatError> {
-        let mut out = Vec::new();
-        for idx in self.summary.chunk_indexes.iter().filter(|c| c.message_start_time <= t && t <= c.message_end_time) {
-            for m in self.summary.stream_chunk(&self.mmap, idx).map_err(mcap_err(&self.path))? {
-                let m = m.map_err(mcap_err(&self.path))?;
-                if m.log_time == t {
-                    out.push((m.channel.topic.clone(), m.data.into_owned()));
-                }
-            }
-        }
-        Ok(out)
-    }
-
-    /// Every message of one topic at time `t`, in file order.
-    pub fn topic_at(&self, topic: &str, t: u64) -> Result<Vec<Vec<u8>>, FormatError> {
-        self.require_topic(topic)?;
-        Ok(self.messages_at(t)?.into_iter().filter(|(tp, _)| tp == topic).map(|(_, d)| d).collect())
-    }
-
-    pub fn json_at<T: for<'de> Deserialize<'de>>(&self, topic: &str, t: u64) -> Result<T, FormatError> {
-        let msgs = self.topic_at(topic, t)?;
-        let data = msgs.first().ok_or_else(|| FormatError::bad(&self.path, topic, "no message"))?;
-        serde_json::from_slice(data).map_err(|e| FormatError::bad(&self.path, topic, e))
-    }
-}
-
 fn navmap_from_grid(path: &Path, grid: &Grid, floor: &Floor, meta: &SceneMeta) -> Result<NavMap, FormatError> {
     let rec = format!("{SCENE_NAVMAP} floor {}", floor.index);
     let width = grid.column_count as usize;
@@ -355,6 +208,13 @@ impl SceneCapture {
         if meta.format_version != FORMAT_VERSION {
             return Err(FormatError::bad(path, SCENE_METADATA, format!("format_version {} (this vln reads {FORMAT_VERSION})", meta.format_version)));
         }
+        meta.profile.check().map_err(|e| FormatError::bad(path, format!("{SCENE_METADATA} profile"), e))?;
+        if !(meta.navmap_resolution.is_finite() && meta.navmap_resolution > 0.0) || !meta.navmap_agent_radius.is_finite() {
+            return Err(FormatError::bad(path, SCENE_METADATA, "navmap_resolution must be positive and navmap_agent_radius finite"));
+        }
+        if meta.floors.iter().any(|f| !f.y.is_finite()) || !meta.bounds_min.iter().chain(&meta.bounds_max).all(|v| v.is_finite()) {
+            return Err(FormatError::bad(path, SCENE_METADATA, "floor heights and scene bounds must be finite"));
+        }
         let grids = file.topic_at(SCENE_NAVMAP, STATIC_TIME_NS)?;
         if grids.len() != meta.floors.len() {
             return Err(FormatError::bad(path, SCENE_NAVMAP, format!("{} grids for {} floors", grids.len(), meta.floors.len())));
@@ -366,8 +226,21 @@ impl SceneCapture {
         }
         let graph: NavGraph = file.json_at(SCENE_NAV_GRAPH, STATIC_TIME_NS)?;
         let lattice: Lattice = file.json_at(SCENE_LATTICE, STATIC_TIME_NS)?;
-        if lattice.spacing.is_nan() || lattice.spacing <= 0.0 || lattice.face_size == 0 {
-            return Err(FormatError::bad(path, SCENE_LATTICE, "spacing and face_size must be positive"));
+        if !(lattice.spacing.is_finite() && lattice.spacing > 0.0) || !lattice.grid_origin.iter().all(|v| v.is_finite()) {
+            return Err(FormatError::bad(path, SCENE_LATTICE, "spacing must be positive and grid_origin finite"));
+        }
+        if lattice.face_size == 0 || lattice.face_size > MAX_FACE_SIZE {
+            return Err(FormatError::bad(path, SCENE_LATTICE, format!("face_size {} is outside 1..={MAX_FACE_SIZE}", lattice.face_size)));
+        }
+        if let Some(k) = lattice.nodes.iter().position(|n| !n.position.iter().all(|v| v.is_finite())) {
+            return Err(FormatError::bad(path, format!("{SCENE_LATTICE} node {k}"), "position is not finite"));
+        }
+        let vps = graph.viewpoints.len();
+        if let Some(&[a, b]) = graph.edges.iter().find(|&&[a, b]| a >= vps || b >= vps) {
+            return Err(FormatError::bad(path, SCENE_NAV_GRAPH, format!("edge [{a}, {b}] names a viewpoint that does not exist (the graph has {vps})")));
+        }
+        if let Some(v) = graph.viewpoints.iter().find(|v| !v.position.iter().all(|x| x.is_finite())) {
+            return Err(FormatError::bad(path, format!("{SCENE_NAV_GRAPH} viewpoint {}", v.id), "position is not finite"));
         }
         let mut node_chunk = vec![None; lattice.nodes.len()];
         for (ci, idx) in file.summary.chunk_indexes.iter().enumerate() {
@@ -388,6 +261,28 @@ impl SceneCapture {
 
     pub fn path(&self) -> &Path {
         &self.file.path
+    }
+
+    /// SHA-256 of the capture file, hex.
+    pub fn digest(&self) -> &str {
+        &self.file.sha256
+    }
+
+    /// Whether this capture is the scene and profile an episode needs: a file named after a
+    /// scene may hold another scene, or be recorded with another dataset's sensors.
+    pub fn check_serves(&self, episodes_file: &Path, episode_id: &str, scene_id: &str, profile: &SensorProfile) -> Result<(), FormatError> {
+        let record = format!("episode {episode_id}");
+        if self.scene_id() != scene_id {
+            return Err(FormatError::bad(episodes_file, record, format!("needs scene `{scene_id}`, but the capture {} holds scene `{}`", self.path().display(), self.scene_id())));
+        }
+        if self.profile() != profile {
+            return Err(FormatError::bad(
+                episodes_file,
+                record,
+                format!("the episodes use sensor profile `{}`, but the capture {} was recorded with profile `{}`{}", profile.name, self.path().display(), self.profile().name, if self.profile().name == profile.name { " (same name, different settings)" } else { "" }),
+            ));
+        }
+        Ok(())
     }
 
     pub fn scene_id(&self) -> &str {
@@ -444,7 +339,7 @@ impl SceneCapture {
         let mut cube = CubeFaces::blank(size);
         let mut seen = [[false; 2]; 6];
         let t = lattice_time(node);
-        for m in self.file.summary.stream_chunk(&self.file.mmap, idx).map_err(|source| FormatError::Mcap { path: path.clone(), source })? {
+        for m in self.file.summary.stream_chunk(&self.file.bytes, idx).map_err(|source| FormatError::Mcap { path: path.clone(), source })? {
             let m = m.map_err(|source| FormatError::Mcap { path: path.clone(), source })?;
             if m.log_time != t {
                 continue;
@@ -460,7 +355,8 @@ impl SceneCapture {
                 if img.encoding != "16UC1" {
                     return Err(FormatError::bad(path, rec, format!("depth encoding `{}`, expected 16UC1", img.encoding)));
                 }
-                if img.width != size || img.height != size || img.data.len() != (size * size * 2) as usize {
+                let bytes = size as usize * size as usize * 2;
+                if img.width != size || img.height != size || img.data.len() != bytes {
                     return Err(FormatError::ImageSize { path: path.clone(), record: rec, expected: format!("{size}x{size} 16UC1"), actual: format!("{}x{} ({} bytes)", img.width, img.height, img.data.len()) });
                 }
                 cube.depth_mm[face.index()] = img.data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();

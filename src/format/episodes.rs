@@ -89,7 +89,7 @@ pub struct EpisodeSet {
 
 mod io {
     use super::*;
-    use crate::format::capture::{foxglove_pose, timestamp, McapIn, McapOut};
+    use crate::format::mcap_io::{foxglove_pose, timestamp, McapIn, McapOut};
     use crate::format::channels::*;
     use crate::format::FormatError;
     use crate::geometry::heading_to_quaternion;
@@ -124,14 +124,21 @@ mod io {
         }
 
         pub fn read(path: &Path) -> Result<Self, FormatError> {
+            Self::read_with_digest(path).map(|(set, _)| set)
+        }
+
+        /// [`EpisodeSet::read`], also returning the file's SHA-256 (hex).
+        pub fn read_with_digest(path: &Path) -> Result<(Self, String), FormatError> {
             let file = McapIn::open(path)?;
             let info: DatasetInfo = file.json_at(DATASET_INFO, STATIC_TIME_NS)?;
             if info.format_version != FORMAT_VERSION {
                 return Err(FormatError::bad(path, DATASET_INFO, format!("format_version {} (this vln reads {FORMAT_VERSION})", info.format_version)));
             }
+            info.profile.check().map_err(|e| FormatError::bad(path, format!("{DATASET_INFO} profile"), e))?;
             let episode_channel = file.require_topic(EPISODE)?;
-            let mut episodes = Vec::with_capacity(info.episode_count);
-            for m in mcap::MessageStream::new(&file.mmap).map_err(|source| FormatError::Mcap { path: path.to_path_buf(), source })? {
+            // Not preallocated from `episode_count`: the file's claim is checked against what it holds.
+            let mut episodes = Vec::new();
+            for m in mcap::MessageStream::new(&file.bytes).map_err(|source| FormatError::Mcap { path: path.to_path_buf(), source })? {
                 let m = m.map_err(|source| FormatError::Mcap { path: path.to_path_buf(), source })?;
                 if m.channel.id != episode_channel {
                     continue;
@@ -142,7 +149,13 @@ mod io {
             if episodes.len() != info.episode_count {
                 return Err(FormatError::bad(path, DATASET_INFO, format!("episode_count is {} but the file holds {} episodes", info.episode_count, episodes.len())));
             }
-            Ok(Self { info, episodes })
+            let mut seen = std::collections::HashMap::new();
+            for (k, ep) in episodes.iter().enumerate() {
+                if let Some(first) = seen.insert(ep.episode_id.as_str(), k) {
+                    return Err(FormatError::bad(path, format!("{EPISODE} message {k}"), format!("episode id `{}` is used twice (messages {first} and {k}); ids must be unique in a split", ep.episode_id)));
+                }
+            }
+            Ok((Self { info, episodes }, file.sha256))
         }
     }
 }

@@ -5,6 +5,7 @@ pub mod channels;
 pub mod cubemap;
 pub mod episodes;
 pub mod manifest;
+pub mod mcap_io;
 pub mod error;
 pub mod validate;
 

@@ -15,7 +15,7 @@ pub enum FileKind {
 }
 
 pub fn file_kind(path: &Path) -> Result<FileKind, FormatError> {
-    let file = super::capture::McapIn::open(path)?;
+    let file = super::mcap_io::McapIn::open(path)?;
     if file.topic_id(super::channels::SCENE_METADATA).is_some() {
         Ok(FileKind::Capture)
     } else if file.topic_id(super::channels::DATASET_INFO).is_some() {
@@ -44,12 +44,8 @@ pub fn validate_capture(capture: &SceneCapture) -> Result<usize, FormatError> {
         }
         capture.cube(k)?;
     }
+    // Edges naming missing viewpoints are refused when the capture is opened.
     for (k, vp) in capture.header.graph.viewpoints.iter().enumerate() {
-        for &[a, b] in &capture.header.graph.edges {
-            if a >= capture.header.graph.viewpoints.len() || b >= capture.header.graph.viewpoints.len() {
-                return Err(FormatError::bad(capture.path(), "/scene/nav_graph", format!("edge [{a}, {b}] names a missing viewpoint")));
-            }
-        }
         if !capture.navmap_at(vp.position).is_some_and(|m| m.is_navigable(vp.position)) {
             return Err(FormatError::bad(capture.path(), format!("viewpoint {k} ({})", vp.id), "not navigable"));
         }
@@ -79,15 +75,13 @@ pub fn validate_episodes(path: &Path, scenes_dir: &Path, decode_observations: bo
                 return Err(FormatError::bad(path, record, format!("scene `{}` has no capture at {}", ep.scene_id, cpath.display())));
             }
             let capture = SceneCapture::open(&cpath)?;
-            if capture.profile() != &set.info.profile {
-                return Err(FormatError::bad(path, record, format!("scene capture {} was recorded with profile `{}`, the episodes use `{}`", cpath.display(), capture.profile().name, set.info.profile.name)));
-            }
             if decode_observations {
                 validate_capture(&capture)?;
             }
             captures.insert(ep.scene_id.clone(), capture);
         }
         let capture = &captures[&ep.scene_id];
+        capture.check_serves(path, &ep.episode_id, &ep.scene_id, &set.info.profile)?;
         check_point(capture, path, &record, "start_position", ep.start_position)?;
         let Some(goal) = ep.goal() else {
             return Err(FormatError::bad(path, record, "no goal"));

@@ -7,8 +7,50 @@ use crate::geometry::Point3;
 use crate::nav::geodesic::{DistanceField, GeodesicError};
 use serde::{Deserialize, Serialize};
 
-/// VLN-CE's `TASK.*.SUCCESS_DISTANCE`: the nDTW normaliser and the ETPNav / R4R threshold.
+/// VLN-CE's `TASK.SUCCESS_DISTANCE` (vlnce_task.yaml: `SUCCESS.SUCCESS_DISTANCE`,
+/// `SPL.SUCCESS_DISTANCE` and the `NDTW` measure all read 3.0): the success threshold and the
+/// nDTW normaliser, the default of `[metrics] success_distance`.
 pub const SUCCESS_DISTANCE: f64 = 3.0;
+
+/// Where SPL's shortest-path length d0 comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SplReference {
+    /// habitat-lab v0.1.7 (`habitat/tasks/nav/nav.py`, `SPL.reset_metric`): the
+    /// `DistanceToGoal` measure at reset, i.e. the geodesic distance from the start to the goal
+    /// on this scene's map. VLN-CE pins v0.1.7.
+    #[default]
+    ResetDistance,
+    /// habitat-lab v0.1.4: `episode.info["geodesic_distance"]` as the episodes file stores it.
+    EpisodeInfo,
+}
+
+impl SplReference {
+    pub fn name(self) -> &'static str {
+        match self {
+            SplReference::ResetDistance => "reset-distance",
+            SplReference::EpisodeInfo => "episode-info",
+        }
+    }
+}
+
+/// How episodes are scored: the convention and the settings VLN-CE's task config holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scoring {
+    pub convention: Convention,
+    /// Success threshold and nDTW normaliser, metres (VLN-CE `SUCCESS_DISTANCE`).
+    pub success_distance: f64,
+    /// SPL's d0 for the vlnce, vlnce-fastdtw and r4r conventions (etpnav always uses the
+    /// distance at reset, ETPNav's `distances[0]`).
+    pub spl_reference: SplReference,
+}
+
+impl Scoring {
+    /// VLN-CE's settings under `convention`.
+    pub fn new(convention: Convention) -> Self {
+        Scoring { convention, success_distance: SUCCESS_DISTANCE, spl_reference: SplReference::default() }
+    }
+}
 
 /// fastdtw's radius as VLN-CE calls it (the package default).
 pub const FASTDTW_RADIUS: usize = 1;
@@ -20,13 +62,14 @@ pub struct EpisodeTrace {
     pub positions: Vec<Point3>,
     pub stop_called: bool,
     pub steps: usize,
-    pub collisions: usize,
+    /// None when unknown (trajectories from a predictions file carry none).
+    pub collisions: Option<usize>,
     /// Per action, how far the position was snapped back onto the navigable map.
     pub snap_distances: Vec<f64>,
 }
 
 /// One episode's metrics, named as VLN-CE reports them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct EpisodeMetrics {
     pub episode_id: String,
     /// Trajectory length, metres.
@@ -39,8 +82,9 @@ pub struct EpisodeMetrics {
     pub ndtw: f64,
     pub sdtw: f64,
     pub steps: f64,
-    /// A count, except under [`Convention::Etpnav`], which reports count / positions.
-    pub collisions: f64,
+    /// A count, except under [`Convention::Etpnav`], which reports count / positions; None
+    /// when the trajectory came without them (re-scored predictions).
+    pub collisions: Option<f64>,
     /// Oracle navigation error: the least geodesic distance to the goal along the trajectory.
     pub oracle_ne: f64,
     /// Mean snap distance per action (0 when none were recorded).
@@ -83,10 +127,12 @@ fn dedup(positions: &[Point3]) -> Vec<Point3> {
     out
 }
 
-/// Score one episode under a convention. `field` is the distance field to the episode's
-/// goal. An unreachable goal (d0 or the start's distance infinite) is
-/// [`MetricsError::UnreachableGoal`], which callers count and exclude.
-pub fn score_episode(trace: &EpisodeTrace, episode: &Episode, field: &DistanceField, convention: Convention) -> Result<EpisodeMetrics, MetricsError> {
+/// Score one episode. `field` is the distance field to the episode's goal. An unreachable
+/// goal (d0 or the start's distance infinite) is [`MetricsError::UnreachableGoal`], which
+/// callers count and exclude.
+pub fn score_episode(trace: &EpisodeTrace, episode: &Episode, field: &DistanceField, scoring: &Scoring) -> Result<EpisodeMetrics, MetricsError> {
+    let convention = scoring.convention;
+    let threshold = scoring.success_distance;
     let id = || episode.episode_id.clone();
     let non_finite = |what| MetricsError::NonFinite { episode_id: id(), what };
     let goal = episode.goal().ok_or_else(|| MetricsError::NoGoal { episode_id: id() })?;
@@ -105,11 +151,14 @@ pub fn score_episode(trace: &EpisodeTrace, episode: &Episode, field: &DistanceFi
     if episode.locations.is_empty() {
         return Err(MetricsError::NoLocations { episode_id: id() });
     }
-    let d0 = episode.info.geodesic_distance;
-    if d0.is_nan() || d0 < 0.0 {
+    if !(threshold.is_finite() && threshold > 0.0) {
+        return Err(non_finite("the success distance"));
+    }
+    let info_d0 = episode.info.geodesic_distance;
+    if info_d0.is_nan() || info_d0 < 0.0 {
         return Err(non_finite("info.geodesic_distance"));
     }
-    if d0.is_infinite() || !field.distance(episode.start_position).is_finite() {
+    if info_d0.is_infinite() || !field.distance(episode.start_position).is_finite() {
         return Err(MetricsError::UnreachableGoal { episode_id: id() });
     }
 
@@ -143,22 +192,24 @@ pub fn score_episode(trace: &EpisodeTrace, episode: &Episode, field: &DistanceFi
     let oracle_ne = distances.iter().copied().fold(f64::INFINITY, f64::min);
     let tl: f64 = positions.windows(2).map(|w| euclidean(w[1], w[0])).sum();
 
-    let radius = goal.radius;
-    if !radius.is_finite() {
-        return Err(non_finite("the goal radius"));
-    }
+    // habitat-lab's Success and VLN-CE's OracleSuccess compare with `<`; ETPNav and R4R with `<=`.
+    let _ = goal;
     let (success, oracle) = match convention {
-        Convention::Vlnce | Convention::VlnceFastdtw => (trace.stop_called && ne < radius, oracle_ne < radius),
-        Convention::Etpnav => (ne <= SUCCESS_DISTANCE, oracle_ne <= SUCCESS_DISTANCE),
-        Convention::R4r => (trace.stop_called && ne <= SUCCESS_DISTANCE, oracle_ne <= SUCCESS_DISTANCE),
+        Convention::Vlnce | Convention::VlnceFastdtw => (trace.stop_called && ne < threshold, oracle_ne < threshold),
+        Convention::Etpnav => (ne <= threshold, oracle_ne <= threshold),
+        Convention::R4r => (trace.stop_called && ne <= threshold, oracle_ne <= threshold),
     };
     let sr = f64::from(u8::from(success));
     let osr = f64::from(u8::from(oracle));
 
-    let reference_length = match convention {
-        Convention::Etpnav => distances[0],
-        _ => d0,
+    let reference_length = match (convention, scoring.spl_reference) {
+        (Convention::Etpnav, _) => distances[0],
+        (_, SplReference::ResetDistance) => target_field.distance(episode.start_position),
+        (_, SplReference::EpisodeInfo) => info_d0,
     };
+    if !reference_length.is_finite() {
+        return Err(MetricsError::UnreachableGoal { episode_id: id() });
+    }
     let denom = reference_length.max(tl);
     // 0 / 0 only when the start is the goal and the agent never moved: a perfect episode.
     let spl = if denom > 0.0 { sr * reference_length / denom } else { sr };
@@ -168,13 +219,13 @@ pub fn score_episode(trace: &EpisodeTrace, episode: &Episode, field: &DistanceFi
         Convention::Vlnce | Convention::R4r => dtw(&q, &episode.locations),
         Convention::VlnceFastdtw | Convention::Etpnav => fastdtw(&q, &episode.locations, FASTDTW_RADIUS),
     };
-    let ndtw = (-dtw_distance / (episode.locations.len() as f64 * SUCCESS_DISTANCE)).exp();
+    let ndtw = (-dtw_distance / (episode.locations.len() as f64 * threshold)).exp();
     let sdtw = sr * ndtw;
 
-    let collisions = match convention {
-        Convention::Etpnav => trace.collisions as f64 / positions.len() as f64,
-        _ => trace.collisions as f64,
-    };
+    let collisions = trace.collisions.map(|c| match convention {
+        Convention::Etpnav => c as f64 / positions.len() as f64,
+        _ => c as f64,
+    });
     let snap_distance = if trace.snap_distances.is_empty() {
         0.0
     } else {
@@ -232,12 +283,12 @@ mod tests {
 
     fn trace(positions: Vec<Point3>, stop: bool) -> EpisodeTrace {
         let steps = positions.len() - 1;
-        EpisodeTrace { positions, stop_called: stop, steps, collisions: 2, snap_distances: vec![0.0, 0.1, 0.2] }
+        EpisodeTrace { positions, stop_called: stop, steps, collisions: Some(2), snap_distances: vec![0.0, 0.1, 0.2] }
     }
 
     fn score(t: &EpisodeTrace, e: &Episode, c: Convention) -> EpisodeMetrics {
         let field = DistanceField::from_goal(&room(), e.goals[0].position).unwrap();
-        score_episode(t, e, &field, c).unwrap()
+        score_episode(t, e, &field, &Scoring::new(c)).unwrap()
     }
 
     fn close(a: f64, b: f64) {
@@ -256,7 +307,7 @@ mod tests {
         close(m.spl, 1.0);
         close(m.ndtw, 1.0);
         close(m.sdtw, 1.0);
-        assert_eq!((m.steps, m.collisions), (8.0, 2.0));
+        assert_eq!((m.steps, m.collisions), (8.0, Some(2.0)));
         close(m.snap_distance, 0.1);
     }
 
@@ -325,7 +376,7 @@ mod tests {
     #[test]
     fn zero_length_path() {
         let e = episode();
-        let t = EpisodeTrace { positions: vec![p(1.0, 1.0); 5], stop_called: true, steps: 4, collisions: 4, snap_distances: vec![] };
+        let t = EpisodeTrace { positions: vec![p(1.0, 1.0); 5], stop_called: true, steps: 4, collisions: Some(4), snap_distances: vec![] };
         let m = score(&t, &e, Convention::Vlnce);
         close(m.tl, 0.0);
         close(m.ne, 8.0);
@@ -336,7 +387,7 @@ mod tests {
         close(m.snap_distance, 0.0);
         // ETPNav's collisions are per recorded (distinct) position: 4 / 1.
         let et = score(&t, &e, Convention::Etpnav);
-        close(et.collisions, 4.0);
+        assert_eq!(et.collisions, Some(4.0));
         close(et.ndtw, m.ndtw);
     }
 
@@ -346,7 +397,7 @@ mod tests {
         e.start_position = p(9.0, 1.0);
         e.info.geodesic_distance = 0.0;
         e.locations = vec![p(9.0, 1.0)];
-        let t = EpisodeTrace { positions: vec![p(9.0, 1.0)], stop_called: true, steps: 1, collisions: 0, snap_distances: vec![] };
+        let t = EpisodeTrace { positions: vec![p(9.0, 1.0)], stop_called: true, steps: 1, collisions: Some(0), snap_distances: vec![] };
         let m = score(&t, &e, Convention::Vlnce);
         assert_eq!((m.sr, m.spl, m.ndtw), (1.0, 1.0, 1.0));
     }
@@ -373,31 +424,72 @@ mod tests {
         let e = episode();
         let field = DistanceField::from_goal(&map, e.goals[0].position).unwrap();
         let t = trace(vec![p(1.0, 1.0), p(2.0, 1.0)], true);
-        let err = score_episode(&t, &e, &field, Convention::Vlnce).unwrap_err();
+        let err = score_episode(&t, &e, &field, &Scoring::new(Convention::Vlnce)).unwrap_err();
         assert_eq!(err, MetricsError::UnreachableGoal { episode_id: "ep1".into() });
         let mut e2 = episode();
         e2.info.geodesic_distance = f64::INFINITY;
         let field = DistanceField::from_goal(&room(), e2.goals[0].position).unwrap();
-        assert!(matches!(score_episode(&t, &e2, &field, Convention::Vlnce), Err(MetricsError::UnreachableGoal { .. })));
+        assert!(matches!(score_episode(&t, &e2, &field, &Scoring::new(Convention::Vlnce)), Err(MetricsError::UnreachableGoal { .. })));
     }
 
     #[test]
     fn bad_inputs_are_errors() {
         let e = episode();
         let field = DistanceField::from_goal(&room(), e.goals[0].position).unwrap();
-        let empty = EpisodeTrace { positions: vec![], stop_called: true, steps: 0, collisions: 0, snap_distances: vec![] };
-        assert!(matches!(score_episode(&empty, &e, &field, Convention::Vlnce), Err(MetricsError::EmptyTrace { .. })));
+        let empty = EpisodeTrace { positions: vec![], stop_called: true, steps: 0, collisions: Some(0), snap_distances: vec![] };
+        assert!(matches!(score_episode(&empty, &e, &field, &Scoring::new(Convention::Vlnce)), Err(MetricsError::EmptyTrace { .. })));
         let nan = trace(vec![p(1.0, 1.0), p(f64::NAN, 1.0)], true);
-        assert!(matches!(score_episode(&nan, &e, &field, Convention::Vlnce), Err(MetricsError::NonFinite { .. })));
+        assert!(matches!(score_episode(&nan, &e, &field, &Scoring::new(Convention::Vlnce)), Err(MetricsError::NonFinite { .. })));
         let off = trace(vec![p(1.0, 1.0), p(40.0, 1.0)], true);
-        assert!(matches!(score_episode(&off, &e, &field, Convention::Vlnce), Err(MetricsError::OffMap { index: 1, .. })));
+        assert!(matches!(score_episode(&off, &e, &field, &Scoring::new(Convention::Vlnce)), Err(MetricsError::OffMap { index: 1, .. })));
         let mut no_loc = episode();
         no_loc.locations.clear();
         let ok = trace(vec![p(1.0, 1.0)], true);
-        assert!(matches!(score_episode(&ok, &no_loc, &field, Convention::Vlnce), Err(MetricsError::NoLocations { .. })));
+        assert!(matches!(score_episode(&ok, &no_loc, &field, &Scoring::new(Convention::Vlnce)), Err(MetricsError::NoLocations { .. })));
         let mut no_goal = episode();
         no_goal.goals.clear();
-        assert!(matches!(score_episode(&ok, &no_goal, &field, Convention::Vlnce), Err(MetricsError::NoGoal { .. })));
+        assert!(matches!(score_episode(&ok, &no_goal, &field, &Scoring::new(Convention::Vlnce)), Err(MetricsError::NoGoal { .. })));
+    }
+
+    #[test]
+    fn spl_reference_is_the_distance_at_reset_unless_asked_for_the_episode_info() {
+        // An episodes file whose stored geodesic distance disagrees with the scene's map (as
+        // real data converted between simulator versions can): habitat-lab v0.1.7 takes the
+        // DistanceToGoal at reset (8 m here), v0.1.4 the stored value.
+        let mut e = episode();
+        e.info.geodesic_distance = 6.0;
+        let pos = vec![p(1.0, 1.0), p(1.0, 3.0), p(9.0, 3.0), p(9.0, 1.0)];
+        let t = trace(pos, true);
+        let field = DistanceField::from_goal(&room(), e.goals[0].position).unwrap();
+        let v017 = score_episode(&t, &e, &field, &Scoring::new(Convention::Vlnce)).unwrap();
+        close(v017.spl, 8.0 / 12.0);
+        let v014 = Scoring { spl_reference: SplReference::EpisodeInfo, ..Scoring::new(Convention::Vlnce) };
+        close(score_episode(&t, &e, &field, &v014).unwrap().spl, 6.0 / 12.0);
+    }
+
+    #[test]
+    fn one_success_distance_for_success_and_ndtw_whatever_the_goal_radius() {
+        let mut e = episode();
+        e.goals[0].radius = 0.5;
+        let t = trace(vec![p(1.0, 1.0), p(5.0, 1.0), p(7.0, 1.0)], true);
+        let m = score(&t, &e, Convention::Vlnce);
+        assert_eq!(m.sr, 1.0, "NE 2 m < SUCCESS_DISTANCE 3 m; the goal radius is not used");
+        let strict = Scoring { success_distance: 1.0, ..Scoring::new(Convention::Vlnce) };
+        let field = DistanceField::from_goal(&room(), e.goals[0].position).unwrap();
+        let s = score_episode(&t, &e, &field, &strict).unwrap();
+        assert_eq!(s.sr, 0.0);
+        let q = dedup(&t.positions);
+        close(s.ndtw, (-dtw(&q, &e.locations) / (9.0 * 1.0)).exp());
+        close(m.ndtw, (-dtw(&q, &e.locations) / (9.0 * 3.0)).exp());
+    }
+
+    #[test]
+    fn unknown_collisions_stay_unknown() {
+        let e = episode();
+        let mut t = trace(e.locations.clone(), true);
+        t.collisions = None;
+        assert_eq!(score(&t, &e, Convention::Vlnce).collisions, None);
+        assert_eq!(score(&t, &e, Convention::Etpnav).collisions, None);
     }
 
     #[test]

@@ -9,4 +9,4 @@ pub mod waypoints;
 
 pub use aggregate::{aggregate, aggregate_by, aggregate_outcomes, MetricSet, Summary};
 pub use convention::{Convention, UnknownConvention};
-pub use episode::{score_episode, EpisodeMetrics, EpisodeTrace, MetricsError, SUCCESS_DISTANCE};
+pub use episode::{score_episode, EpisodeMetrics, EpisodeTrace, MetricsError, Scoring, SplReference, SUCCESS_DISTANCE};

@@ -131,12 +131,35 @@ pub fn check_model(rt: &Runtime, path: &Path, min_secs: f64) -> ModelReport {
             calls += 1;
         }
         r.ms_per_call = Some(t0.elapsed().as_secs_f64() * 1e3 / calls as f64);
+        if matches!(m.contract.name, "text_encoder" | "clip_text") {
+            check_text_call(&m)?;
+        }
         Ok(())
     })();
     if let Err(e) = res {
         r.error = Some(e.to_string());
     }
     r
+}
+
+/// A sentence in the synthetic world's words, which every shipped tokenizer covers.
+pub const SAMPLE_INSTRUCTION: &str = "Walk past the red sofa, turn left into the kitchen and stop next to the table.";
+
+/// A text model's real call: its own tokenizer on [`SAMPLE_INSTRUCTION`], then the model on
+/// those ids. A tokenizer that is missing, unreadable, turns the sentence into unknown tokens
+/// only, or yields ids the model cannot embed fails here.
+pub fn check_text_call(m: &Model) -> Result<()> {
+    use super::tokenize::{TextTokenizer, CLIP_CONTEXT, R2R_MAX_TOKENS};
+    let max_len = if m.contract.name == "clip_text" { CLIP_CONTEXT } else { R2R_MAX_TOKENS };
+    let tok = TextTokenizer::for_model(&m.path, m.contract.name, max_len)?;
+    let tokens = tok.tokens(SAMPLE_INSTRUCTION)?;
+    let unknown = |t: &str| matches!(t, "[UNK]" | "<unk>" | "<|endoftext|>" | "<|startoftext|>" | "[CLS]" | "[SEP]" | "<s>" | "</s>");
+    if tokens.iter().all(|t| unknown(t)) {
+        return Err(ModelError::Tokenizer { path: tok.path.clone(), reason: format!("turns {SAMPLE_INSTRUCTION:?} into special or unknown tokens only ({tokens:?}): not this model's vocabulary") });
+    }
+    let (ids, mask) = tok.encode_batch(&[SAMPLE_INSTRUCTION])?;
+    let inputs: Vec<(&str, &Tensor)> = if m.has_input("attention_mask") { vec![("input_ids", &ids), ("attention_mask", &mask)] } else { vec![("input_ids", &ids)] };
+    m.run(&inputs).map(|_| ())
 }
 
 /// Check every `*.onnx` in `dir` (sorted). A model that fails is reported with its error; the

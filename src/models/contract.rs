@@ -235,6 +235,13 @@ impl Contract {
         self.inputs.iter().find(|s| s.name == name)
     }
 
+    /// Whether `logits` may hold -inf, and only where a node is padding (`gmap_masks` 0) or
+    /// visited (`gmap_visited_masks` 1): the planners mask those as ETPNav's `masked_fill`
+    /// does. Every other output must be finite.
+    pub fn masks_logits(&self) -> bool {
+        matches!(self.name, "planner" | "fild_planner")
+    }
+
     /// Check a model's declared inputs and outputs against the contract.
     pub fn check_declared(&self, model: &Path, inputs: &[DeclaredTensor], outputs: &[DeclaredTensor]) -> Result<()> {
         let avail = |v: &[DeclaredTensor]| v.iter().map(|t| t.name.as_str()).collect::<Vec<_>>().join(", ");

@@ -36,8 +36,11 @@ pub enum ModelError {
     #[error("{}: tensor `{tensor}`: expected {expected}, got {actual}", .model.display())]
     Contract { model: PathBuf, tensor: String, expected: String, actual: String },
 
-    #[error("{}: output `{tensor}` contains NaN (first at flat index {index})", .model.display())]
-    NaN { model: PathBuf, tensor: String, index: usize },
+    #[error("{}: output `{tensor}` is {value} at flat index {index}{}; a model must give finite outputs", .model.display(), if *.masked_ok { " (only padded or visited nodes may be -inf)" } else { "" })]
+    NonFinite { model: PathBuf, tensor: String, index: usize, value: f32, masked_ok: bool },
+
+    #[error("{}: the file's metadata says it is a `{declared}` model (vln.contract), but it is loaded as `{expected}`", .model.display())]
+    WrongModel { model: PathBuf, declared: String, expected: String },
 
     #[error("{}: inference failed: {reason}", .model.display())]
     Run { model: PathBuf, reason: String },

@@ -79,8 +79,15 @@ impl Model {
             }
         }
         metadata.sort();
+        let declared_contract = metadata.iter().find(|(k, _)| k == "vln.contract").map(|(_, v)| v.clone());
         let contract = match contract {
-            Some(c) => c,
+            Some(c) => {
+                // A waypoint predictor saved as planner.onnx must not pass for a planner.
+                if let Some(d) = declared_contract.filter(|d| d != c.name) {
+                    return Err(ModelError::WrongModel { model: path.into(), declared: d, expected: c.name.into() });
+                }
+                c
+            }
             None => {
                 let name = metadata
                     .iter()
@@ -178,8 +185,10 @@ impl Model {
             let t = match spec.dtype {
                 DType::F32 => {
                     let (shape, data) = v.try_extract_tensor::<f32>().map_err(run_err)?;
-                    if let Some(i) = data.iter().position(|x| x.is_nan()) {
-                        return Err(ModelError::NaN { model: self.path.clone(), tensor: spec.name.into(), index: i });
+                    let masked = self.masked_positions(spec.name, inputs);
+                    let allowed = |i: usize, x: f32| x.is_finite() || (x == f32::NEG_INFINITY && masked.as_ref().is_some_and(|m| m.get(i).copied().unwrap_or(false)));
+                    if let Some(i) = data.iter().enumerate().position(|(i, &x)| !allowed(i, x)) {
+                        return Err(ModelError::NonFinite { model: self.path.clone(), tensor: spec.name.into(), index: i, value: data[i], masked_ok: masked.is_some() });
                     }
                     Tensor::f32(shape.iter().map(|&d| d as usize).collect(), data.to_vec())?
                 }
@@ -192,6 +201,17 @@ impl Model {
             result.push((spec.name.to_string(), t));
         }
         Ok(result)
+    }
+
+    /// For a planner's `logits`: per (b, n), whether the node is padding or visited (where
+    /// -inf is the contract's mask value). None for every other output.
+    fn masked_positions(&self, output: &str, inputs: &[(&str, &Tensor)]) -> Option<Vec<bool>> {
+        if !(self.contract.masks_logits() && output == "logits") {
+            return None;
+        }
+        let get = |n: &str| inputs.iter().find(|(k, _)| *k == n).and_then(|(_, t)| t.as_i64());
+        let (masks, visited) = (get("gmap_masks")?, get("gmap_visited_masks")?);
+        Some(masks.iter().zip(visited).map(|(&m, &v)| m == 0 || v == 1).collect())
     }
 
     /// `run`, returning the one output named `name`.

@@ -3,7 +3,7 @@
 
 use super::paper::{lookup, metric_label, run_value, PaperTable, Provenance};
 use super::Table;
-use crate::run::ablate::AblationSummary;
+use crate::results::AblationSummary;
 
 const DEFAULT_METRICS: [&str; 5] = ["TL", "NE", "OSR", "SR", "SPL"];
 
@@ -111,13 +111,16 @@ fn metric_columns(result: &AblationSummary, layout: Option<&PaperTable>) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::ablate::VariantSummary;
-    use crate::run::eval::{RunSummary, SummaryRow};
+    use crate::results::{FormatVersion, RunSummary, SummaryRow, VariantSummary};
 
     fn summary(split: &str, sr: f64) -> RunSummary {
-        let mut s = crate::metrics::aggregate(&[], 0);
-        (s.sr, s.tl) = (sr, 9.5);
+        let mut s = crate::metrics::aggregate(&[], 0, 0);
+        (s.episodes, s.sr, s.tl) = (1, sr, 9.5);
         RunSummary {
+            format_version: FormatVersion::CURRENT,
+            config_hash: "h".into(),
+            models: vec![],
+            episodes_total: 1,
             name: "v".into(),
             agent: "random".into(),
             convention: "vlnce".into(),
@@ -149,6 +152,7 @@ mod tests {
     #[test]
     fn check_marks_for_booleans_values_for_the_rest() {
         let result = AblationSummary {
+            format_version: FormatVersion::CURRENT,
             name: "abl".into(),
             base: "base.toml".into(),
             paper: None,

@@ -5,7 +5,7 @@
 //! fractions are converted to percent before they are compared.
 
 use super::Table;
-use crate::run::eval::RunSummary;
+use crate::results::{ModelInfo, RunSummary};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -262,6 +262,9 @@ pub fn metric_label(key: &str) -> &str {
 pub fn run_value(summary: &RunSummary, dataset: Option<&str>, split: &str, metric: &str) -> Option<f64> {
     let row = summary.rows.iter().find(|r| r.language.is_none() && r.split == split && dataset.is_none_or(|d| r.dataset == d))?;
     let s = &row.summary;
+    if !s.scored() {
+        return None;
+    }
     Some(match metric {
         "TL" => s.tl,
         "NE" => s.ne,
@@ -306,37 +309,48 @@ fn fmt_diff(metric: &str, run: Option<f64>, reported: Option<f64>) -> String {
 // What a run used.
 
 /// The data and models behind a run, as a table note says them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
     pub agent: String,
     pub data_sources: Vec<String>,
-    /// Model directories named by the agent options (`models`, `model_dir`, `models_dir`).
-    pub models: Vec<String>,
+    /// The model files the run loaded, each with the `vln.size` its builder wrote into it.
+    pub models: Vec<ModelInfo>,
     /// The run's `[agent]` options without `name`, where known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agent_options: Option<toml::Table>,
 }
 
+/// What a model's `vln.size` says about its weights.
+fn describe_size(size: &str) -> &'static str {
+    match size {
+        "tiny" => "tiny architectures, seeded random weights",
+        "reference" => "full-size architectures, seeded random weights",
+        "synthetic" => "hand-set stand-ins for the synthetic world",
+        "trained" => "trained here on synthetic episodes",
+        "checkpoint" => "exported from a checkpoint",
+        "" => "no vln.size metadata: of unknown origin",
+        _ => "unknown vln.size",
+    }
+}
+
 impl Provenance {
-    /// From a summary and, when known, the run's `[agent]` options.
+    /// From a summary (which lists the models the run loaded) and, when known, the run's
+    /// `[agent]` options.
     pub fn new(summary: &RunSummary, agent_options: Option<&toml::Table>) -> Self {
-        let mut models = Vec::new();
-        if let Some(t) = agent_options {
-            collect_model_dirs(t, &mut models);
-        }
         let mut data_sources = summary.data_sources.clone();
         data_sources.dedup();
-        Self { agent: summary.agent.clone(), data_sources, models, agent_options: agent_options.cloned() }
+        Self { agent: summary.agent.clone(), data_sources, models: summary.models.clone(), agent_options: agent_options.cloned() }
     }
 
     pub fn synthetic_data(&self) -> bool {
         self.data_sources.iter().any(|s| s.starts_with("vln-synth"))
     }
 
-    /// Models built by `scripts/build_models.py` (tiny, reference, synthetic) carry no trained
-    /// weights; the reference agents use no models at all.
+    /// Models whose own metadata says they carry no released weights: built by
+    /// `scripts/build_models.py` (tiny, reference, synthetic) or trained here on synthetic
+    /// episodes. Read from each file's `vln.size`, not from its folder's name.
     pub fn stand_in_models(&self) -> bool {
-        self.models.iter().any(|m| matches!(model_set(m), Some("tiny" | "reference" | "synthetic")))
+        self.models.iter().any(|m| matches!(m.size.as_str(), "tiny" | "reference" | "synthetic" | "trained"))
     }
 
     pub fn reference_agent(&self) -> bool {
@@ -360,18 +374,18 @@ impl Provenance {
         let models = if self.reference_agent() {
             format!("Agent: the `{}` reference agent, which uses no learned models.", self.agent)
         } else if self.models.is_empty() {
-            format!("Agent: `{}`; its options name no model directory.", self.agent)
+            format!("Agent: `{}`; it loaded no models.", self.agent)
         } else {
-            let described: Vec<String> = self
-                .models
-                .iter()
-                .map(|m| match model_set(m) {
-                    Some("tiny") => format!("{m} (tiny architectures, seeded random weights)"),
-                    Some("reference") => format!("{m} (full-size architectures, seeded random weights)"),
-                    Some("synthetic") => format!("{m} (hand-set stand-ins for the synthetic world)"),
-                    _ => m.clone(),
-                })
-                .collect();
+            // One phrase per folder and size: "models/synthetic (hand-set stand-ins ...)".
+            let mut groups: Vec<(String, &str, usize)> = Vec::new();
+            for m in &self.models {
+                let dir = Path::new(&m.path).parent().map(|p| p.display().to_string()).unwrap_or_default();
+                match groups.iter_mut().find(|(d, s, _)| *d == dir && *s == m.size.as_str()) {
+                    Some(g) => g.2 += 1,
+                    None => groups.push((dir, m.size.as_str(), 1)),
+                }
+            }
+            let described: Vec<String> = groups.iter().map(|(d, s, n)| format!("{d} ({n} files; {})", describe_size(s))).collect();
             format!("Agent: `{}` with models {}.", self.agent, described.join(", "))
         };
         notes.push(models);
@@ -383,7 +397,7 @@ impl Provenance {
                 why.push("synthetic episodes");
             }
             if self.stand_in_models() {
-                why.push("stand-in models without trained weights");
+                why.push("models without the paper's released weights");
             }
             if self.reference_agent() {
                 why.push("a reference agent");
@@ -394,21 +408,6 @@ impl Provenance {
             ));
         }
         notes
-    }
-}
-
-/// `models/tiny` -> "tiny": the model set a directory holds, by its last component.
-fn model_set(dir: &str) -> Option<&str> {
-    Path::new(dir).file_name().and_then(|n| n.to_str())
-}
-
-fn collect_model_dirs(t: &toml::Table, out: &mut Vec<String>) {
-    for (k, v) in t {
-        match v {
-            toml::Value::String(s) if matches!(k.as_str(), "models" | "model_dir" | "models_dir") && !out.contains(s) => out.push(s.clone()),
-            toml::Value::Table(inner) => collect_model_dirs(inner, out),
-            _ => {}
-        }
     }
 }
 
@@ -641,17 +640,29 @@ pub fn reported_table(paper: &PaperInfo, table: &PaperTable) -> Table {
 mod tests {
     use super::*;
     use crate::metrics::Summary;
-    use crate::run::eval::SummaryRow;
+    use crate::results::{FormatVersion, SummaryRow};
 
     fn reference() -> Vec<ReferencePaper> {
         load_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join("results/reference")).expect("reference files load")
     }
 
+    fn model(path: &str, size: &str) -> ModelInfo {
+        ModelInfo { path: path.into(), sha256: String::new(), contract: "planner".into(), size: size.into(), variant: "default".into() }
+    }
+
     fn summary(sources: &[&str], agent: &str, sr: f64) -> RunSummary {
-        let mut s: Summary = crate::metrics::aggregate(&[], 0);
+        summary_with(sources, agent, sr, vec![])
+    }
+
+    fn summary_with(sources: &[&str], agent: &str, sr: f64, models: Vec<ModelInfo>) -> RunSummary {
+        let mut s: Summary = crate::metrics::aggregate(&[], 0, 0);
         (s.episodes, s.tl, s.ne, s.osr, s.spl, s.ndtw, s.sdtw) = (10, 10.0, 4.0, 0.7, 0.5, 0.6, 0.4);
         s.sr = sr;
         RunSummary {
+            format_version: FormatVersion::CURRENT,
+            config_hash: "h".into(),
+            models,
+            episodes_total: 10,
             name: "t".into(),
             agent: agent.into(),
             convention: "vlnce".into(),
@@ -699,18 +710,36 @@ mod tests {
 
     #[test]
     fn synthetic_runs_say_they_are_not_reproductions() {
-        let s = summary(&["vln-synth seed 1"], "fild-nav", 0.5);
-        let opts: toml::Table = toml::from_str("models = \"models/synthetic\"\n[landmarks]\nwaypoint = true").unwrap();
-        let p = Provenance::new(&s, Some(&opts));
+        let s = summary_with(&["vln-synth seed 1"], "fild-nav", 0.5, vec![model("models/synthetic/planner.onnx", "synthetic")]);
+        let p = Provenance::new(&s, None);
         assert!(p.synthetic_data() && p.stand_in_models() && !p.is_reproduction());
         let notes = p.notes().join("\n");
-        assert!(notes.contains("NOT A REPRODUCTION") && notes.contains("synthetic episodes") && notes.contains("models/synthetic (hand-set"), "{notes}");
-        // Real data and a trained checkpoint directory: no such warning.
-        let s = summary(&["habitat R2R-CE v1"], "fild-nav", 0.5);
-        let opts: toml::Table = toml::from_str("models = \"checkpoints/fild\"").unwrap();
-        let p = Provenance::new(&s, Some(&opts));
+        assert!(notes.contains("NOT A REPRODUCTION") && notes.contains("synthetic episodes") && notes.contains("models/synthetic (1 files; hand-set"), "{notes}");
+        // Real data and exported checkpoints: no such warning.
+        let s = summary_with(&["habitat R2R-CE v1"], "fild-nav", 0.5, vec![model("checkpoints/fild/planner.onnx", "checkpoint")]);
+        let p = Provenance::new(&s, None);
         assert!(p.is_reproduction(), "{:?}", p.notes());
         assert!(!p.notes().join(" ").contains("NOT A REPRODUCTION"));
+    }
+
+    #[test]
+    fn a_renamed_copy_of_the_stand_ins_is_still_a_stand_in() {
+        // The folder's name says nothing; the files' own vln.size does.
+        let s = summary_with(&["habitat R2R-CE v1"], "fild-nav", 0.5, vec![model("checkpoints/released/planner.onnx", "tiny")]);
+        let p = Provenance::new(&s, None);
+        assert!(p.stand_in_models() && !p.is_reproduction());
+        assert!(p.notes().join(" ").contains("checkpoints/released (1 files; tiny architectures"), "{:?}", p.notes());
+        let trained = summary_with(&["habitat R2R-CE v1"], "etpnav", 0.5, vec![model("models/trained/planner.onnx", "trained")]);
+        assert!(!Provenance::new(&trained, None).is_reproduction());
+    }
+
+    #[test]
+    fn a_split_without_scored_episodes_has_no_values() {
+        let mut s = summary(&["vln-synth seed 1"], "random", 0.25);
+        s.rows[0].summary.episodes = 0;
+        assert_eq!(run_value(&s, Some("r2r-ce"), "val_unseen", "SR"), None);
+        let t = crate::report::run_table(&s);
+        assert_eq!(t.rows[0][2..], ["–", "–", "–", "–", "–", "–", "–"]);
     }
 
     #[test]

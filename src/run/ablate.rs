@@ -7,11 +7,13 @@
 //! variant's agent before the first run, so a typo fails in seconds, not after hours.
 
 use super::config::{ConfigError, EvalConfig};
-use super::eval::{run_eval, utc_stamp, EvalError, RunOptions, RunSummary};
-use super::store;
+use super::eval::{run_eval, utc_stamp, EvalError, RunOptions};
+use super::folder::{create_unique, FolderError};
+use super::progress::Reporter;
 use crate::agents;
 use crate::report::paper::{self, PaperError, Provenance, VariantRun};
-use crate::report::{ablation::ablation_table, Table};
+use crate::report::{ablation::ablation_table, write_tables, Table};
+use crate::results::{self, AblationSummary, FormatVersion, ResultsError, VariantSummary};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -34,6 +36,10 @@ pub enum AblateError {
     Run { variant: String, source: Box<EvalError> },
     #[error(transparent)]
     Paper(#[from] PaperError),
+    #[error(transparent)]
+    Results(#[from] ResultsError),
+    #[error(transparent)]
+    Folder(#[from] FolderError),
 }
 
 /// The ablation config (TOML). Unknown keys are errors.
@@ -115,38 +121,11 @@ impl RowRef {
     }
 }
 
-/// What `ablation.json` holds.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct AblationSummary {
-    pub name: String,
-    /// The base config's path, or "inline".
-    pub base: String,
-    pub paper: Option<String>,
-    pub table: Option<String>,
-    #[serde(default)]
-    pub metrics: Vec<String>,
-    pub variants: Vec<VariantSummary>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct VariantSummary {
-    pub name: String,
-    pub row: Option<String>,
-    /// The overrides, flattened to dotted keys.
-    pub overrides: BTreeMap<String, toml::Value>,
-    /// The effective config (base plus overrides) as TOML.
-    pub config: toml::Table,
-    pub agent_options: toml::Table,
-    pub run_dir: PathBuf,
-    pub summary: RunSummary,
-}
-
 #[derive(Debug, Clone, Default)]
 pub struct AblateOptions {
     pub threads: Option<usize>,
     pub out: Option<PathBuf>,
     pub limit: Option<usize>,
-    pub progress: bool,
 }
 
 pub struct AblateOutcome {
@@ -269,7 +248,7 @@ pub fn variant_config(base: &toml::Table, ablation: &AblationConfig, v: &Variant
 }
 
 /// Run every variant and write the ablation directory.
-pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptions) -> Result<AblateOutcome, AblateError> {
+pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptions, reporter: &dyn Reporter) -> Result<AblateOutcome, AblateError> {
     let base = ablation.base_table()?;
     let mut prepared = Vec::new();
     for v in &ablation.variants {
@@ -291,19 +270,20 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
     };
     // Every agent builds before anything runs.
     for (v, (cfg, _, _)) in &prepared {
-        let threads = opts.threads.unwrap_or_else(|| cfg.threads()).max(1);
-        agents::build(cfg.agent_name(), &cfg.agent_options(), &agents::BuildContext { threads, workers: threads, seed: cfg.seed })
-            .map_err(|e| AblateError::Variant { variant: v.name.clone(), message: format!("agent: {e}") })?;
+        let variant_err = |message: String| AblateError::Variant { variant: v.name.clone(), message };
+        let cfg = cfg.with_overrides(opts.threads, None, opts.limit).map_err(variant_err)?;
+        let mut ctx = agents::BuildContext::new(cfg.threads(), cfg.seed);
+        ctx.ort_library = cfg.runtime.library.clone();
+        agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|e| variant_err(format!("agent: {e}")))?;
     }
 
-    let dir = opts.out.clone().unwrap_or_else(|| ablation.output.dir.clone()).join(format!("{}-{}", ablation.name, utc_stamp()));
-    std::fs::create_dir_all(&dir).map_err(|source| AblateError::Io { path: dir.clone(), source })?;
+    let dir = create_unique(&opts.out.clone().unwrap_or_else(|| ablation.output.dir.clone()), &format!("{}-{}", ablation.name, utc_stamp()))?;
     let config_text = toml::to_string(ablation).map_err(|e| AblateError::Invalid { path: source.to_path_buf(), reason: e.to_string() })?;
-    write(&dir.join("ablation.toml"), config_text.as_bytes())?;
-    let run_opts = RunOptions { resume: None, threads: opts.threads, out: Some(dir.join("runs")), limit: opts.limit, progress: opts.progress };
+    results::io::write_atomic(&dir.join("ablation.toml"), config_text.as_bytes())?;
+    let run_opts = RunOptions { resume: None, threads: opts.threads, out: Some(dir.join("runs")), limit: opts.limit };
     let mut variants = Vec::new();
     for (v, (cfg, table, overrides)) in prepared {
-        let outcome = run_eval(&cfg, &run_opts).map_err(|source| AblateError::Run { variant: v.name.clone(), source: Box::new(source) })?;
+        let outcome = run_eval(&cfg, &run_opts, reporter).map_err(|source| AblateError::Run { variant: v.name.clone(), source: Box::new(source) })?;
         variants.push(VariantSummary {
             name: v.name.clone(),
             row: v.row.as_ref().map(RowRef::as_string),
@@ -315,6 +295,7 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
         });
     }
     let summary = AblationSummary {
+        format_version: FormatVersion::CURRENT,
         name: ablation.name.clone(),
         base: ablation.base_name(),
         paper: reference.as_ref().map(|(p, _)| p.paper.name.clone()),
@@ -322,13 +303,12 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
         metrics: ablation.metrics.clone(),
         variants,
     };
-    let json = serde_json::to_vec_pretty(&summary).map_err(|e| AblateError::Invalid { path: dir.join(ABLATION_FILE), reason: e.to_string() })?;
-    write(&dir.join(ABLATION_FILE), &json)?;
+    results::io::write_json(&dir.join(ABLATION_FILE), &summary)?;
     let table = ablation_table(&summary, reference.as_ref().map(|(_, t)| t));
-    write_table(&dir, "table", &table)?;
+    write_tables(&dir, "table", &table)?;
     let paper_table = reference.as_ref().map(|(p, t)| beside_paper(&summary, &p.paper, t));
     if let Some(pt) = &paper_table {
-        write_table(&dir, "paper", pt)?;
+        write_tables(&dir, "paper", pt)?;
     }
     Ok(AblateOutcome { dir, summary, table, paper_table })
 }
@@ -337,26 +317,14 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
 pub fn beside_paper(summary: &AblationSummary, info: &paper::PaperInfo, table: &paper::PaperTable) -> Table {
     let runs: Vec<VariantRun> =
         summary.variants.iter().map(|v| VariantRun { name: &v.name, agent_options: &v.agent_options, row: v.row.as_deref(), summary: &v.summary }).collect();
-    let provenance = summary.variants.first().map(|v| Provenance::new(&v.summary, Some(&v.agent_options))).unwrap_or(Provenance { agent: String::new(), data_sources: vec![], models: vec![], agent_options: None });
+    let provenance = summary.variants.first().map(|v| Provenance::new(&v.summary, Some(&v.agent_options))).unwrap_or_default();
     paper::beside_ablation(info, table, &runs, &provenance)
 }
 
 /// Load `ablation.json` from an ablation directory (or the file itself).
 pub fn load_ablation(path: &Path) -> Result<AblationSummary, AblateError> {
     let file = if path.is_dir() { path.join(ABLATION_FILE) } else { path.to_path_buf() };
-    let text = std::fs::read_to_string(&file).map_err(|source| AblateError::Io { path: file.clone(), source })?;
-    serde_json::from_str(&text).map_err(|e| AblateError::Parse { path: file, message: e.to_string() })
-}
-
-fn write(path: &Path, bytes: &[u8]) -> Result<(), AblateError> {
-    store::write_atomic(path, bytes).map_err(|e| AblateError::Invalid { path: path.to_path_buf(), reason: e.to_string() })
-}
-
-fn write_table(dir: &Path, stem: &str, t: &Table) -> Result<(), AblateError> {
-    write(&dir.join(format!("{stem}.md")), t.markdown().as_bytes())?;
-    write(&dir.join(format!("{stem}.tex")), t.latex().as_bytes())?;
-    write(&dir.join(format!("{stem}.csv")), t.csv().as_bytes())?;
-    write(&dir.join(format!("{stem}.json")), t.json().as_bytes())
+    Ok(results::io::read_json(&file)?)
 }
 
 #[cfg(test)]

@@ -1,7 +1,29 @@
 //! The TOML config of an evaluation run. Unknown keys are errors that name the key.
 
+use crate::metrics::{Convention, Scoring, SplReference};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+/// Threads beyond this many per core are refused: they only add contention, and thousands of
+/// them take minutes to start.
+pub const MAX_THREADS_PER_CORE: usize = 4;
+
+/// The cores this process may use.
+pub fn available_cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// A thread count as the config and `--threads` give it: 0 means all cores; more than
+/// [`MAX_THREADS_PER_CORE`] per core (at least 8) is an error that says the limit.
+pub fn resolve_threads(requested: usize) -> Result<usize, String> {
+    let cores = available_cores();
+    let max = (MAX_THREADS_PER_CORE * cores).max(8);
+    match requested {
+        0 => Ok(cores),
+        n if n > max => Err(format!("{n} threads: at most {max} on this machine ({MAX_THREADS_PER_CORE} per core, {cores} cores); results do not depend on the thread count")),
+        n => Ok(n),
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -30,9 +52,9 @@ pub struct EpisodesConfig {
     /// Scene captures directory (default: `<file dir>/../scenes`).
     #[serde(default)]
     pub scenes: Option<PathBuf>,
-    /// Run at most this many episodes of each file (0 = all).
-    #[serde(default)]
-    pub limit: usize,
+    /// Run at most this many episodes of each file (absent = all; 0 is an error).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit: Option<usize>,
     /// Run only these episode ids (empty = all).
     #[serde(default)]
     pub ids: Vec<String>,
@@ -47,13 +69,27 @@ pub struct MetricsConfig {
     /// Low-level action limit per episode (VLN-CE's MAX_EPISODE_STEPS).
     #[serde(default = "default_max_steps")]
     pub max_steps: usize,
+    /// Resamples of the bootstrap 95 % intervals (0: no intervals).
     #[serde(default = "default_bootstrap")]
     pub bootstrap_resamples: usize,
+    /// VLN-CE's SUCCESS_DISTANCE: the success threshold and the nDTW normaliser (metres).
+    #[serde(default = "default_success_distance")]
+    pub success_distance: f64,
+    /// SPL's d0: "reset-distance" (habitat-lab v0.1.7, VLN-CE's pin) or "episode-info"
+    /// (v0.1.4: the episodes file's info.geodesic_distance).
+    #[serde(default)]
+    pub spl_reference: SplReference,
 }
 
 impl Default for MetricsConfig {
     fn default() -> Self {
-        Self { convention: default_convention(), max_steps: default_max_steps(), bootstrap_resamples: default_bootstrap() }
+        Self {
+            convention: default_convention(),
+            max_steps: default_max_steps(),
+            bootstrap_resamples: default_bootstrap(),
+            success_distance: default_success_distance(),
+            spl_reference: SplReference::default(),
+        }
     }
 }
 
@@ -80,6 +116,12 @@ pub struct RuntimeConfig {
     /// Total threads for episodes and model inference together (0 = all cores).
     #[serde(default)]
     pub threads: usize,
+    /// libonnxruntime.so (or a folder holding it); absent: ORT_DYLIB_PATH, then the project's .venv.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub library: Option<PathBuf>,
+    /// "cpu" (the default). "cuda" is not available yet (see docs/models.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<String>,
 }
 
 fn default_convention() -> String {
@@ -89,7 +131,10 @@ fn default_max_steps() -> usize {
     500
 }
 fn default_bootstrap() -> usize {
-    1000
+    crate::metrics::aggregate::BOOTSTRAP_RESAMPLES
+}
+fn default_success_distance() -> f64 {
+    crate::metrics::SUCCESS_DISTANCE
 }
 fn default_out() -> PathBuf {
     PathBuf::from("results/runs")
@@ -106,6 +151,9 @@ pub enum ConfigError {
     Parse { path: PathBuf, message: String },
     #[error("{path}: {reason}")]
     Invalid { path: PathBuf, reason: String },
+    /// A command-line override that cannot apply (`--threads 10000`, `--limit 0`).
+    #[error("{0}")]
+    Override(String),
 }
 
 impl EvalConfig {
@@ -129,6 +177,24 @@ impl EvalConfig {
         if cfg.metrics.max_steps == 0 {
             return Err(invalid("[metrics] max_steps must be at least 1".into()));
         }
+        if !(cfg.metrics.success_distance.is_finite() && cfg.metrics.success_distance > 0.0) {
+            return Err(invalid(format!("[metrics] success_distance must be a positive distance in metres, got {}", cfg.metrics.success_distance)));
+        }
+        if cfg.episodes.limit == Some(0) {
+            return Err(invalid("[episodes] limit must be at least 1 (leave it out to run every episode)".into()));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for f in &cfg.episodes.files {
+            if !seen.insert(f) {
+                return Err(invalid(format!("[episodes] files lists {} twice (its episodes would count twice)", f.display())));
+            }
+        }
+        resolve_threads(cfg.runtime.threads).map_err(|e| invalid(format!("[runtime] threads: {e}")))?;
+        match cfg.runtime.device.as_deref() {
+            None | Some("cpu") => {}
+            Some("cuda") => return Err(invalid("[runtime] device = \"cuda\" is not available yet: this vln runs ONNX Runtime's CPU provider only (GPU execution is planned; see docs/models.md)".into())),
+            Some(other) => return Err(invalid(format!("[runtime] device `{other}`: expected \"cpu\""))),
+        }
         if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {
             return Err(invalid("name must be a non-empty file name".into()));
         }
@@ -146,16 +212,41 @@ impl EvalConfig {
         t
     }
 
-    pub fn convention(&self) -> Result<crate::metrics::Convention, crate::metrics::UnknownConvention> {
+    pub fn convention(&self) -> Result<Convention, crate::metrics::UnknownConvention> {
         self.metrics.convention.parse()
     }
 
-    pub fn threads(&self) -> usize {
-        if self.runtime.threads > 0 {
-            self.runtime.threads
-        } else {
-            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    /// How episodes are scored (the convention was checked when the config was parsed).
+    pub fn scoring(&self) -> Scoring {
+        Scoring {
+            convention: self.convention().unwrap_or_default(),
+            success_distance: self.metrics.success_distance,
+            spl_reference: self.metrics.spl_reference,
         }
+    }
+
+    /// The config's thread count resolved (0 = all cores; it was checked when parsed).
+    pub fn threads(&self) -> usize {
+        resolve_threads(self.runtime.threads).unwrap_or(1)
+    }
+
+    /// The config as it will run: command-line overrides applied and recorded, so that the
+    /// run folder's config says exactly what ran.
+    pub fn with_overrides(&self, threads: Option<usize>, out: Option<&Path>, limit: Option<usize>) -> Result<EvalConfig, String> {
+        let mut cfg = self.clone();
+        if let Some(t) = threads {
+            cfg.runtime.threads = resolve_threads(t).map_err(|e| format!("--threads {e}"))?;
+        }
+        if let Some(o) = out {
+            cfg.output.dir = o.to_path_buf();
+        }
+        if let Some(l) = limit {
+            if l == 0 {
+                return Err("--limit must be at least 1 (leave it out to run every episode)".into());
+            }
+            cfg.episodes.limit = Some(l);
+        }
+        Ok(cfg)
     }
 }
 
@@ -185,6 +276,61 @@ name = "oracle"
         let text = MINIMAL.replace("[agent]", "[metrics]\nmax_step = 3\n[agent]");
         let e = EvalConfig::parse(&text, Path::new("cfg/x.toml")).unwrap_err().to_string();
         assert!(e.contains("cfg/x.toml") && e.contains("max_step"), "{e}");
+    }
+
+    #[test]
+    fn zero_means_all_cores_and_too_many_threads_are_refused() {
+        let cores = available_cores();
+        assert_eq!(resolve_threads(0).unwrap(), cores);
+        assert_eq!(resolve_threads(1).unwrap(), 1);
+        let e = resolve_threads(10_000).unwrap_err();
+        assert!(e.contains("10000") && e.contains("at most"), "{e}");
+        let text = MINIMAL.replace("[agent]", "[runtime]\nthreads = 10000\n[agent]");
+        assert!(EvalConfig::parse(&text, Path::new("t.toml")).unwrap_err().to_string().contains("threads"));
+        let c = EvalConfig::parse(MINIMAL, Path::new("t.toml")).unwrap();
+        assert_eq!(c.threads(), cores);
+        assert!(c.with_overrides(Some(10_000), None, None).is_err());
+        assert_eq!(c.with_overrides(Some(0), None, None).unwrap().runtime.threads, cores);
+    }
+
+    #[test]
+    fn limit_zero_is_an_error_in_both_places_and_overrides_are_recorded() {
+        let text = MINIMAL.replace("files = [\"a.mcap\"]", "files = [\"a.mcap\"]\nlimit = 0");
+        assert!(EvalConfig::parse(&text, Path::new("t.toml")).unwrap_err().to_string().contains("limit"));
+        let c = EvalConfig::parse(MINIMAL, Path::new("t.toml")).unwrap();
+        assert!(c.with_overrides(None, None, Some(0)).unwrap_err().contains("--limit"));
+        let e = c.with_overrides(Some(2), Some(Path::new("out")), Some(5)).unwrap();
+        assert_eq!((e.runtime.threads, e.episodes.limit, e.output.dir.as_path()), (2, Some(5), Path::new("out")));
+        let text = toml::to_string(&e).unwrap();
+        assert_eq!(EvalConfig::parse(&text, Path::new("x")).unwrap(), e);
+    }
+
+    #[test]
+    fn the_same_episodes_file_twice_is_an_error() {
+        let text = MINIMAL.replace("files = [\"a.mcap\"]", "files = [\"a.mcap\", \"a.mcap\"]");
+        let e = EvalConfig::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
+        assert!(e.contains("a.mcap twice"), "{e}");
+    }
+
+    #[test]
+    fn runtime_library_is_read_and_cuda_is_not_yet() {
+        let text = MINIMAL.replace("[agent]", "[runtime]\nlibrary = \"/opt/ort/libonnxruntime.so\"\n[agent]");
+        let c = EvalConfig::parse(&text, Path::new("t.toml")).unwrap();
+        assert_eq!(c.runtime.library.as_deref(), Some(Path::new("/opt/ort/libonnxruntime.so")));
+        let text = MINIMAL.replace("[agent]", "[runtime]\ndevice = \"cuda\"\n[agent]");
+        let e = EvalConfig::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
+        assert!(e.contains("cuda") && e.contains("not available yet"), "{e}");
+    }
+
+    #[test]
+    fn metrics_settings() {
+        let c = EvalConfig::parse(MINIMAL, Path::new("t.toml")).unwrap();
+        assert_eq!(c.scoring(), Scoring::new(Convention::Vlnce));
+        let text = MINIMAL.replace("[agent]", "[metrics]\nsuccess_distance = 2.0\nspl_reference = \"episode-info\"\nbootstrap_resamples = 50\n[agent]");
+        let c = EvalConfig::parse(&text, Path::new("t.toml")).unwrap();
+        assert_eq!((c.scoring().success_distance, c.scoring().spl_reference, c.metrics.bootstrap_resamples), (2.0, SplReference::EpisodeInfo, 50));
+        let text = MINIMAL.replace("[agent]", "[metrics]\nsuccess_distance = -1.0\n[agent]");
+        assert!(EvalConfig::parse(&text, Path::new("t.toml")).unwrap_err().to_string().contains("success_distance"));
     }
 
     #[test]

@@ -1,25 +1,24 @@
 //! The evaluation runner: episodes in parallel, each result appended as it finishes, then the
-//! summary and tables. Per-episode results depend only on the config and the data, never on
-//! the thread count or the order episodes finish in.
+//! summary and tables. Per-episode results depend only on the run's identity (config, data,
+//! models), never on the thread count or the order episodes finish in.
 
 use super::config::{ConfigError, EvalConfig};
-use super::store::{self, EpisodeRecord, RecordWriter, StoreError, EPISODES_FILE, SUMMARY_FILE};
-use crate::agents::{self, AgentError, AgentFactory, EpisodeContext};
+use super::folder::{FolderError, RunFolder};
+use super::progress::Reporter;
+use crate::agents::{self, AgentError, AgentFactory, BuildContext, EpisodeContext};
 use crate::env::replay::EnvError;
 use crate::env::ReplayEnv;
 use crate::format::capture::SceneCapture;
 use crate::format::episodes::{Episode, EpisodeSet};
 use crate::format::validate::{capture_for, default_scenes_dir};
 use crate::format::FormatError;
-use crate::metrics::{aggregate, score_episode, EpisodeMetrics, MetricsError, Summary};
+use crate::metrics::{score_episode, MetricsError};
 use crate::nav::geodesic::DistanceField;
+use crate::results::{self, EpisodeKey, EpisodeRecord, FormatVersion, InputFile, ResultsError, RunIdentity, RunManifest, RunSummary, EPISODES_FILE, SUMMARY_FILE};
 use crate::synth::plan::derive_seed;
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -30,15 +29,31 @@ pub enum EvalError {
     #[error(transparent)]
     Format(#[from] FormatError),
     #[error(transparent)]
-    Store(#[from] StoreError),
+    Results(#[from] ResultsError),
+    #[error(transparent)]
+    Folder(#[from] FolderError),
     #[error("agent: {0}")]
     Agent(#[from] AgentError),
+    #[error("{}: {reason}", path.display())]
+    Episodes { path: PathBuf, reason: String },
+    #[error("could not start the worker threads: {0}")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
+    /// An episode failed after the run started: the finished episodes are in the folder.
+    #[error("episode {key} failed (the episodes finished so far are kept in {}; fix the cause and continue with `--resume {}`)", dir.display(), dir.display())]
+    Episode { key: String, dir: PathBuf, #[source] source: Box<EvalError> },
     #[error(transparent)]
     Env(#[from] EnvError),
     #[error("episode {episode}: {source}")]
     Metrics { episode: String, source: MetricsError },
-    #[error("{0}")]
-    Other(String),
+    #[error("scene {scene}: the capture has no navigability map")]
+    NoMap { scene: String },
+}
+
+impl EvalError {
+    /// Whether the run had started (its folder holds results) when this happened.
+    pub fn after_start(&self) -> bool {
+        matches!(self, EvalError::Episode { .. })
+    }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -47,36 +62,6 @@ pub struct RunOptions {
     pub threads: Option<usize>,
     pub out: Option<PathBuf>,
     pub limit: Option<usize>,
-    pub progress: bool,
-}
-
-/// One row of a run's table: a split, or a split and language.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SummaryRow {
-    pub dataset: String,
-    pub split: String,
-    pub language: Option<String>,
-    pub summary: Summary,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunSummary {
-    pub name: String,
-    pub agent: String,
-    pub convention: String,
-    pub seed: u64,
-    pub threads: usize,
-    pub episodes_files: Vec<String>,
-    /// Where the episodes came from (each file's `source`): says whether data is synthetic.
-    pub data_sources: Vec<String>,
-    pub rows: Vec<SummaryRow>,
-    pub episodes_run: usize,
-    pub wall_seconds: f64,
-    pub episodes_per_second: f64,
-    /// The agent's run-level statistics (feature cache hit rate, ...); null when it has none.
-    #[serde(default)]
-    pub agent_stats: serde_json::Value,
-    pub vln_version: String,
 }
 
 pub struct RunOutcome {
@@ -90,33 +75,27 @@ struct Job<'a> {
     order: usize,
     dataset: &'a str,
     split: &'a str,
+    file: &'a std::path::Path,
     episode: &'a Episode,
 }
 
-/// UTC time as `YYYYmmdd-HHMMSS` for run directory names.
+impl Job<'_> {
+    fn key(&self) -> EpisodeKey {
+        (self.dataset.to_string(), self.split.to_string(), self.episode.episode_id.clone())
+    }
+}
+
+/// UTC time as `YYYYmmdd-HHMMSS`, for run folder names.
 pub fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+    jiff::Timestamp::now().strftime("%Y%m%d-%H%M%S").to_string()
 }
 
 /// Run one episode from reset to its end and score it.
-fn run_episode(cfg: &EvalConfig, factory: &dyn AgentFactory, capture: &SceneCapture, job: &Job) -> Result<EpisodeRecord, EvalError> {
+fn run_episode(cfg: &EvalConfig, config_hash: &str, factory: &dyn AgentFactory, capture: &SceneCapture, job: &Job) -> Result<EpisodeRecord, EvalError> {
     let ep = job.episode;
-    let convention = cfg.convention().map_err(|e| EvalError::Other(e.to_string()))?;
-    let mut record = EpisodeRecord::new(job.dataset, job.split, ep);
+    let mut record = EpisodeRecord::new(config_hash, job.dataset, job.split, ep);
     let goal = ep.goal().ok_or_else(|| EvalError::Metrics { episode: ep.episode_id.clone(), source: MetricsError::NoGoal { episode_id: ep.episode_id.clone() } })?;
-    let map = capture.navmap_at(goal.position).ok_or_else(|| EvalError::Other(format!("scene {} has no navigability map", ep.scene_id)))?;
+    let map = capture.navmap_at(goal.position).ok_or_else(|| EvalError::NoMap { scene: ep.scene_id.clone() })?;
     let field = match DistanceField::from_goal(map, goal.position) {
         Ok(f) => f,
         Err(e) => {
@@ -145,7 +124,7 @@ fn run_episode(cfg: &EvalConfig, factory: &dyn AgentFactory, capture: &SceneCapt
             _ => last,
         }));
     }
-    match score_episode(&trace, ep, &field, convention) {
+    match score_episode(&trace, ep, &field, &cfg.scoring()) {
         Ok(m) => record.metrics = Some(m),
         Err(MetricsError::UnreachableGoal { .. }) => record.excluded = Some("goal unreachable from the start".into()),
         Err(source) => return Err(EvalError::Metrics { episode: ep.episode_id.clone(), source }),
@@ -157,131 +136,151 @@ fn run_episode(cfg: &EvalConfig, factory: &dyn AgentFactory, capture: &SceneCapt
     Ok(record)
 }
 
-/// Summaries per (dataset, split), and per language where a split has several.
-pub fn summarize(records: &[EpisodeRecord], seed: u64) -> Vec<SummaryRow> {
-    let mut groups: BTreeMap<(String, String), Vec<&EpisodeRecord>> = BTreeMap::new();
-    for r in records {
-        groups.entry((r.dataset.clone(), r.split.clone())).or_default().push(r);
-    }
-    let mut rows = Vec::new();
-    for ((dataset, split), recs) in groups {
-        let row = |language: Option<String>, recs: &[&EpisodeRecord]| {
-            let scored: Vec<EpisodeMetrics> = recs.iter().filter_map(|r| r.metrics.clone()).collect();
-            let mut summary = aggregate(&scored, seed);
-            summary.excluded_unreachable = recs.iter().filter(|r| r.metrics.is_none()).count();
-            SummaryRow { dataset: dataset.clone(), split: split.clone(), language, summary }
-        };
-        rows.push(row(None, &recs));
-        let mut by_lang: BTreeMap<String, Vec<&EpisodeRecord>> = BTreeMap::new();
-        for r in &recs {
-            by_lang.entry(r.language.clone()).or_default().push(r);
-        }
-        if by_lang.len() > 1 {
-            for (lang, lrecs) in by_lang {
-                rows.push(row(Some(lang), &lrecs));
-            }
-        }
-    }
-    rows
+fn json<T: serde::Serialize>(v: &T) -> serde_json::Value {
+    serde_json::to_value(v).unwrap_or_default()
 }
 
-pub fn run_eval(cfg: &EvalConfig, opts: &RunOptions) -> Result<RunOutcome, EvalError> {
-    let started = Instant::now();
-    let threads = opts.threads.unwrap_or_else(|| cfg.threads()).max(1);
-    let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &agents::BuildContext { threads, workers: threads, seed: cfg.seed })?;
+/// What a run will do, checked before anything runs: the episodes, their captures, the agent.
+struct Plan<'a> {
+    jobs: Vec<Job<'a>>,
+    captures: BTreeMap<(String, String), SceneCapture>,
+}
 
-    // Episodes and their captures.
-    let mut sets = Vec::new();
-    for file in &cfg.episodes.files {
-        sets.push((file.clone(), EpisodeSet::read(file)?));
+/// Choose the episodes of every file, open and check their captures.
+fn plan<'a>(cfg: &EvalConfig, sets: &'a [(PathBuf, EpisodeSet, String)]) -> Result<Plan<'a>, EvalError> {
+    let mut splits: BTreeMap<(&str, &str), &PathBuf> = BTreeMap::new();
+    for (file, set, _) in sets {
+        if let Some(other) = splits.insert((&set.info.dataset, &set.info.split), file) {
+            return Err(EvalError::Episodes {
+                path: file.clone(),
+                reason: format!("holds {} {} like {}; one file per split, or their episodes would be counted together", set.info.dataset, set.info.split, other.display()),
+            });
+        }
+    }
+    for id in &cfg.episodes.ids {
+        if !sets.iter().any(|(_, s, _)| s.episodes.iter().any(|e| &e.episode_id == id)) {
+            return Err(EvalError::Episodes { path: cfg.episodes.files[0].clone(), reason: format!("[episodes] ids names `{id}`, which none of the files holds") });
+        }
     }
     let mut captures: BTreeMap<(String, String), SceneCapture> = BTreeMap::new();
     let mut jobs = Vec::new();
-    for (file, set) in &sets {
+    for (file, set, _) in sets {
         let scenes_dir = cfg.episodes.scenes.clone().unwrap_or_else(|| default_scenes_dir(file));
-        let limit = opts.limit.or((cfg.episodes.limit > 0).then_some(cfg.episodes.limit)).unwrap_or(usize::MAX);
+        let limit = cfg.episodes.limit.unwrap_or(usize::MAX);
         let chosen = set.episodes.iter().filter(|e| cfg.episodes.ids.is_empty() || cfg.episodes.ids.contains(&e.episode_id)).take(limit);
         for ep in chosen {
             let key = (set.info.dataset.clone(), ep.scene_id.clone());
-            if let std::collections::btree_map::Entry::Vacant(slot) = captures.entry(key) {
+            if let std::collections::btree_map::Entry::Vacant(slot) = captures.entry(key.clone()) {
                 let path = capture_for(&scenes_dir, &ep.scene_id, &set.info.dataset);
                 if !path.exists() {
                     return Err(FormatError::bad(file, format!("episode {}", ep.episode_id), format!("scene capture {} not found (run `bash scripts/setup.sh` to regenerate the bundled captures)", path.display())).into());
                 }
                 slot.insert(SceneCapture::open(&path)?);
             }
-            jobs.push(Job { order: jobs.len(), dataset: &set.info.dataset, split: &set.info.split, episode: ep });
+            captures[&key].check_serves(file, &ep.episode_id, &ep.scene_id, &set.info.profile)?;
+            jobs.push(Job { order: jobs.len(), dataset: &set.info.dataset, split: &set.info.split, file, episode: ep });
         }
     }
+    Ok(Plan { jobs, captures })
+}
 
-    // The run directory, and what a previous attempt already finished.
-    let dir = match &opts.resume {
-        Some(d) => d.clone(),
-        None => opts.out.clone().unwrap_or_else(|| cfg.output.dir.clone()).join(format!("{}-{}", cfg.name, utc_stamp())),
+/// The identity of a run: everything its per-episode results depend on.
+fn identity(cfg: &EvalConfig, sets: &[(PathBuf, EpisodeSet, String)], plan: &Plan, ctx: &BuildContext) -> RunIdentity {
+    let mut captures: Vec<InputFile> = plan.captures.values().map(|c| InputFile { path: c.path().display().to_string(), sha256: c.digest().to_string() }).collect();
+    captures.sort_by(|a, b| a.path.cmp(&b.path));
+    RunIdentity {
+        seed: cfg.seed,
+        episodes: json(&cfg.episodes),
+        agent: json(&cfg.agent),
+        metrics: json(&cfg.metrics),
+        runtime: serde_json::json!({ "library": cfg.runtime.library, "device": cfg.runtime.device.as_deref().unwrap_or("cpu") }),
+        episodes_files: sets.iter().map(|(p, _, sha256)| InputFile { path: p.display().to_string(), sha256: sha256.clone() }).collect(),
+        captures,
+        models: ctx.models.models(),
+        vln_version: env!("CARGO_PKG_VERSION").into(),
+    }
+}
+
+/// Run `config` (after the options' overrides) and write its run folder.
+pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter) -> Result<RunOutcome, EvalError> {
+    let started = Instant::now();
+    let cfg = config.with_overrides(opts.threads, opts.out.as_deref(), opts.limit).map_err(ConfigError::Override)?;
+    let threads = cfg.threads();
+    let mut ctx = BuildContext::new(threads, cfg.seed);
+    ctx.ort_library = cfg.runtime.library.clone();
+    let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx)?;
+
+    let mut sets = Vec::new();
+    for file in &cfg.episodes.files {
+        let (set, sha256) = EpisodeSet::read_with_digest(file)?;
+        sets.push((file.clone(), set, sha256));
+    }
+    let plan = plan(&cfg, &sets)?;
+    let identity = identity(&cfg, &sets, &plan, &ctx);
+    let manifest = RunManifest {
+        format_version: FormatVersion::CURRENT,
+        name: cfg.name.clone(),
+        created: jiff::Timestamp::now().to_string(),
+        config: json(&cfg),
+        threads,
+        config_hash: identity.hash(),
+        identity,
     };
-    std::fs::create_dir_all(&dir).map_err(|source| StoreError::Io { path: dir.clone(), source })?;
-    let config_copy = toml::to_string(cfg).map_err(|e| EvalError::Other(format!("config: {e}")))?;
-    store::write_atomic(&dir.join("config.toml"), config_copy.as_bytes())?;
-    let results_path = dir.join(EPISODES_FILE);
-    let done = store::finished_keys(&results_path)?;
-    let todo: Vec<&Job> = jobs.iter().filter(|j| !done.contains(&(j.dataset.to_string(), j.split.to_string(), j.episode.episode_id.clone()))).collect();
+    let folder = match &opts.resume {
+        Some(dir) => RunFolder::resume(dir, manifest)?,
+        None => RunFolder::create(&cfg.output.dir, &format!("{}-{}", cfg.name, utc_stamp()), manifest)?,
+    };
+    let dir = folder.dir.clone();
+    let hash = folder.manifest.config_hash.clone();
+    let config_text = toml::to_string(&cfg).map_err(|e| ConfigError::Override(format!("cannot write the effective config: {e}")))?;
+    results::io::write_atomic(&dir.join("config.toml"), config_text.as_bytes())?;
 
-    let writer = Mutex::new(RecordWriter::open(&results_path)?);
-    let bar = if opts.progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {per_sec}  ETA {eta}  {msg}")
-            .map_err(|e| EvalError::Other(e.to_string()))?,
-    );
-    bar.set_position((jobs.len() - todo.len()) as u64);
-    let successes = AtomicUsize::new(0);
-    let finished = AtomicUsize::new(0);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| EvalError::Other(e.to_string()))?;
+    let results_path = dir.join(EPISODES_FILE);
+    let done: std::collections::BTreeSet<EpisodeKey> =
+        if results_path.exists() { results::io::read_records_checked(&results_path, Some(&hash))?.iter().map(EpisodeRecord::key).collect() } else { Default::default() };
+    let todo: Vec<&Job> = plan.jobs.iter().filter(|j| !done.contains(&j.key())).collect();
+
+    let writer = Mutex::new(results::RecordWriter::open(&results_path)?);
+    reporter.start(&cfg.name, plan.jobs.len(), plan.jobs.len() - todo.len());
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let result: Result<(), EvalError> = pool.install(|| {
         todo.par_iter().try_for_each(|job| {
-            let capture = &captures[&(job.dataset.to_string(), job.episode.scene_id.clone())];
-            let rec = run_episode(cfg, factory.as_ref(), capture, job)?;
-            if rec.metrics.as_ref().is_some_and(|m| m.sr > 0.5) {
-                successes.fetch_add(1, Ordering::Relaxed);
-            }
-            let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
-            writer.lock().map_err(|_| EvalError::Other("results writer poisoned".into()))?.append(&rec)?;
-            bar.inc(1);
-            bar.set_message(format!("SR {:.1}%", 100.0 * successes.load(Ordering::Relaxed) as f64 / n as f64));
+            let capture = &plan.captures[&(job.dataset.to_string(), job.episode.scene_id.clone())];
+            let wrap = |source: EvalError| EvalError::Episode { key: format!("{}/{}/{} ({})", job.dataset, job.split, job.episode.episode_id, job.file.display()), dir: dir.clone(), source: Box::new(source) };
+            let rec = run_episode(&cfg, &hash, factory.as_ref(), capture, job).map_err(wrap)?;
+            writer.lock().unwrap_or_else(|e| e.into_inner()).append(&rec).map_err(|e| wrap(e.into()))?;
+            reporter.episode(&rec);
             Ok(())
         })
     });
-    bar.finish_and_clear();
+    reporter.finish();
     result?;
 
     // Everything in the results file, in config order (resumed and new alike).
-    let order: BTreeMap<(String, String, String), usize> = jobs.iter().map(|j| ((j.dataset.to_string(), j.split.to_string(), j.episode.episode_id.clone()), j.order)).collect();
-    let mut records: Vec<EpisodeRecord> = store::read_records(&results_path)?.into_iter().filter(|r| order.contains_key(&r.key())).collect();
+    let order: BTreeMap<EpisodeKey, usize> = plan.jobs.iter().map(|j| (j.key(), j.order)).collect();
+    let mut records: Vec<EpisodeRecord> = results::io::read_records_checked(&results_path, Some(&hash))?.into_iter().filter(|r| order.contains_key(&r.key())).collect();
     records.sort_by_key(|r| order[&r.key()]);
     let wall = started.elapsed().as_secs_f64();
     let summary = RunSummary {
+        format_version: FormatVersion::CURRENT,
+        config_hash: hash.clone(),
         name: cfg.name.clone(),
         agent: factory.name().to_string(),
         convention: cfg.metrics.convention.clone(),
         seed: cfg.seed,
         threads,
         episodes_files: cfg.episodes.files.iter().map(|p| p.display().to_string()).collect(),
-        data_sources: sets.iter().map(|(_, s)| s.info.source.clone()).collect(),
-        rows: summarize(&records, cfg.seed),
+        data_sources: sets.iter().map(|(_, s, _)| s.info.source.clone()).collect(),
+        models: folder.manifest.identity.models.clone(),
+        rows: results::summarize(&records, cfg.seed, cfg.metrics.bootstrap_resamples),
         episodes_run: todo.len(),
+        episodes_total: records.len(),
         wall_seconds: wall,
         episodes_per_second: todo.len() as f64 / wall.max(1e-9),
         agent_stats: factory.stats(),
         vln_version: env!("CARGO_PKG_VERSION").into(),
     };
-    let json = serde_json::to_vec_pretty(&summary).map_err(|e| EvalError::Other(e.to_string()))?;
-    store::write_atomic(&dir.join(SUMMARY_FILE), &json)?;
-    crate::report::write_run_tables(&dir, &summary).map_err(|e| EvalError::Other(e.to_string()))?;
+    results::io::write_json(&dir.join(SUMMARY_FILE), &summary)?;
+    crate::report::write_run_tables(&dir, &summary)?;
     Ok(RunOutcome { dir, summary, records })
-}
-
-/// Load a run's summary from its directory or its summary.json.
-pub fn load_summary(path: &Path) -> Result<RunSummary, EvalError> {
-    let file = if path.is_dir() { path.join(SUMMARY_FILE) } else { path.to_path_buf() };
-    let text = std::fs::read_to_string(&file).map_err(|source| StoreError::Io { path: file.clone(), source })?;
-    serde_json::from_str(&text).map_err(|e| EvalError::Other(format!("{}: {e}", file.display())))
 }

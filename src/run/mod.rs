@@ -3,9 +3,10 @@
 pub mod ablate;
 pub mod config;
 pub mod eval;
+pub mod folder;
+pub mod progress;
 pub mod regress;
 pub mod rescore;
-pub mod store;
 pub mod waypoints;
 
 pub use config::EvalConfig;

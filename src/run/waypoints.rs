@@ -19,8 +19,10 @@
 //! positions, frames and scoring end to end and must give |Delta| 0, %Open 100, d_C 0, d_H 0.
 
 use super::config::EvalConfig;
+use super::config::ConfigError;
 use super::eval::{utc_stamp, EvalError};
-use super::store::{self, StoreError};
+use super::folder::create_unique;
+use crate::results;
 use crate::agents::etpnav::observe::Panorama;
 use crate::agents::etpnav::stages::{StepCtx, WaypointStage};
 use crate::agents::etpnav::waypoints::{view_cc_of_row, view_cw_of_row, waypoint_at, Waypoint, NUM_ANGLES};
@@ -249,8 +251,11 @@ fn episode_positions(pred: &Predictor, capture: &SceneCapture, dataset: &str, sp
 
 /// Run a config's waypoint stage over its episodes; writes `waypoints.json` and `table.md`.
 pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathBuf, WaypointsReport), EvalError> {
-    let threads = opts.threads.unwrap_or_else(|| cfg.threads()).max(1);
-    let pred = Predictor::build(cfg, &BuildContext { threads, workers: threads, seed: cfg.seed })?;
+    let cfg = &cfg.with_overrides(opts.threads, opts.out.as_deref(), opts.limit).map_err(ConfigError::Override)?;
+    let threads = cfg.threads();
+    let mut ctx = BuildContext::new(threads, cfg.seed);
+    ctx.ort_library = cfg.runtime.library.clone();
+    let pred = Predictor::build(cfg, &ctx)?;
     let mut sets = Vec::new();
     for file in &cfg.episodes.files {
         sets.push((file.clone(), EpisodeSet::read(file)?));
@@ -259,7 +264,7 @@ pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathB
     let mut jobs: Vec<(&str, &str, &Episode)> = Vec::new();
     for (file, set) in &sets {
         let scenes_dir = cfg.episodes.scenes.clone().unwrap_or_else(|| default_scenes_dir(file));
-        let limit = opts.limit.or((cfg.episodes.limit > 0).then_some(cfg.episodes.limit)).unwrap_or(usize::MAX);
+        let limit = cfg.episodes.limit.unwrap_or(usize::MAX);
         for ep in set.episodes.iter().filter(|e| cfg.episodes.ids.is_empty() || cfg.episodes.ids.contains(&e.episode_id)).take(limit) {
             let key = (set.info.dataset.clone(), ep.scene_id.clone());
             if !captures.contains_key(&key) {
@@ -267,12 +272,13 @@ pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathB
                 if !path.exists() {
                     return Err(FormatError::bad(file, format!("episode {}", ep.episode_id), format!("scene capture {} not found (run `bash scripts/setup.sh`)", path.display())).into());
                 }
-                captures.insert(key, SceneCapture::open(&path)?);
+                captures.insert(key.clone(), SceneCapture::open(&path)?);
             }
+            captures[&key].check_serves(file, &ep.episode_id, &ep.scene_id, &set.info.profile)?;
             jobs.push((&set.info.dataset, &set.info.split, ep));
         }
     }
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| EvalError::Other(e.to_string()))?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let per_episode: Vec<Result<Vec<PositionRecord>, EvalError>> = pool.install(|| {
         jobs.par_iter().map(|(d, s, ep)| episode_positions(&pred, &captures[&(d.to_string(), ep.scene_id.clone())], d, s, ep, cfg.seed)).collect()
     });
@@ -317,11 +323,9 @@ pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathB
         rows,
         positions,
     };
-    let dir = opts.out.clone().unwrap_or_else(|| cfg.output.dir.clone()).join(format!("{}-waypoints-{}", cfg.name, utc_stamp()));
-    std::fs::create_dir_all(&dir).map_err(|source| StoreError::Io { path: dir.clone(), source })?;
-    let json = serde_json::to_vec_pretty(&report).map_err(|e| EvalError::Other(e.to_string()))?;
-    store::write_atomic(&dir.join(WAYPOINTS_FILE), &json)?;
-    store::write_atomic(&dir.join("table.md"), markdown(&report).as_bytes())?;
+    let dir = create_unique(&cfg.output.dir, &format!("{}-waypoints-{}", cfg.name, utc_stamp()))?;
+    results::io::write_json(&dir.join(WAYPOINTS_FILE), &report)?;
+    results::io::write_atomic(&dir.join("table.md"), markdown(&report).as_bytes())?;
     Ok((dir, report))
 }
 

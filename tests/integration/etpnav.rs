@@ -5,7 +5,7 @@
 use crate::support::*;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use vln::run::store::EpisodeRecord;
+use vln::results::EpisodeRecord;
 
 /// An eval config for the tiny data with `[agent] name = "etpnav"` plus `agent_options`.
 fn config(dir: &Path, name: &str, agent_options: &str) -> PathBuf {

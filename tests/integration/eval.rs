@@ -3,7 +3,7 @@
 
 use crate::support::*;
 use std::path::{Path, PathBuf};
-use vln::run::store::{read_records, EpisodeRecord};
+use vln::results::{io::read_records, EpisodeRecord};
 
 fn eval(cfg: &Path, extra: &[&str]) -> (PathBuf, Vec<EpisodeRecord>) {
     eval_run(cfg, extra)
@@ -65,13 +65,13 @@ fn unknown_config_key_is_an_error_naming_it() {
     let t = tempfile::tempdir().unwrap();
     let cfg = eval_config(t.path(), "bad", "oracle", "max_stpes = 3");
     let (code, _, err) = vln(&["eval", "--config", cfg.to_str().unwrap(), "-q"]);
-    assert_eq!(code, 2);
+    assert_eq!(code, vln::exit_codes::BAD_INPUT);
     assert!(err.contains("max_stpes") && err.contains("bad.toml"), "{err}");
     let cfg = eval_config(t.path(), "bad_agent", "oracle", "");
     let text = std::fs::read_to_string(&cfg).unwrap().replace("name = \"oracle\"", "name = \"oracle\"\nstop_radius = 1.0");
     std::fs::write(&cfg, text).unwrap();
     let (code, _, err) = vln(&["eval", "--config", cfg.to_str().unwrap(), "-q"]);
-    assert_eq!(code, 2);
+    assert_eq!(code, vln::exit_codes::BAD_INPUT);
     assert!(err.contains("stop_radius"), "{err}");
 }
 
@@ -83,7 +83,7 @@ fn forward_agent_stops_at_the_first_collision() {
         let m = r.metrics.as_ref().unwrap();
         let forwards = r.actions.iter().filter(|a| **a == vln::env::Action::MoveForward).count();
         assert!(r.actions.last() == Some(&vln::env::Action::Stop) || r.actions.len() == 500);
-        assert!(m.collisions <= 1.0 && forwards + 1 >= r.actions.len(), "{:?}", r.actions);
+        assert!(m.collisions.is_some_and(|c| c <= 1.0) && forwards + 1 >= r.actions.len(), "{:?}", r.actions);
     }
 }
 
@@ -106,8 +106,8 @@ fn metrics_rescores_vlnce_predictions_like_the_run() {
     let out_json = t.path().join("rescored.json");
     let eps = tiny_data().join("r2r-ce/val_unseen.mcap");
     vln_ok(&["metrics", "--episodes", eps.to_str().unwrap(), "--predictions", pred_path.to_str().unwrap(), "--out", out_json.to_str().unwrap()]);
-    let rows: Vec<vln::run::eval::SummaryRow> = serde_json::from_str(&std::fs::read_to_string(&out_json).unwrap()).unwrap();
-    let summary = vln::run::eval::load_summary(&dir).unwrap();
+    let rows: Vec<vln::results::SummaryRow> = serde_json::from_str(&std::fs::read_to_string(&out_json).unwrap()).unwrap();
+    let summary = vln::results::io::load_summary(&dir).unwrap();
     let run_row = summary.rows.iter().find(|r| r.dataset == "r2r-ce" && r.language.is_none()).unwrap();
     for (a, b) in [(rows[0].summary.sr, run_row.summary.sr), (rows[0].summary.ndtw, run_row.summary.ndtw), (rows[0].summary.tl, run_row.summary.tl), (rows[0].summary.ne, run_row.summary.ne)] {
         assert!((a - b).abs() < 1e-12, "{a} vs {b}");

@@ -55,7 +55,7 @@ fn truncated_capture_is_a_clear_error() {
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
     let (code, _, err) = vln(&["episodes", "info", path.to_str().unwrap()]);
-    assert_eq!(code, 2, "{err}");
+    assert_eq!(code, vln::exit_codes::BAD_INPUT, "{err}");
     assert!(err.contains("tiny_s00.r2r-ce.mcap") && (err.contains("truncated") || err.contains("summary")), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     let (code, _, err) = vln(&["episodes", "validate", episodes(d.path()).to_str().unwrap()]);

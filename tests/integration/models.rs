@@ -116,8 +116,15 @@ fn broken_models_give_clear_errors() {
     let inputs = dummy_inputs(&m, &[("N", 2)], 1).unwrap();
     let e = m.run(&[("rgb", &inputs[0].1)]).unwrap_err();
     let msg = e.to_string();
-    assert!(matches!(e, ModelError::NaN { .. }), "{msg}");
+    assert!(matches!(e, ModelError::NonFinite { .. }), "{msg}");
     assert!(msg.contains("nan_output.onnx") && msg.contains("`image_features`") && msg.contains("NaN"), "{msg}");
+
+    // +inf is no better than NaN: the agent would act on it as on an ordinary score
+    let m = Model::load(&rt, &b.join("inf_output.onnx"), None).unwrap();
+    let e = m.run(&[("rgb", &inputs[0].1)]).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, ModelError::NonFinite { .. }), "{msg}");
+    assert!(msg.contains("inf_output.onnx") && msg.contains("`image_features`") && msg.contains("inf"), "{msg}");
 
     // a wrong input at call time names the tensor, the expected and the actual shape
     let clip = Model::load(&rt, &dir.join("tiny/clip_image.onnx"), None).unwrap();
@@ -130,9 +137,9 @@ fn broken_models_give_clear_errors() {
     let mask = Tensor::i64(vec![3, 4], vec![1; 12]).unwrap();
     let msg = txt.run(&[("input_ids", &ids), ("attention_mask", &mask)]).unwrap_err().to_string();
     assert!(msg.contains("`attention_mask`") && msg.contains("B=2"), "{msg}");
-    // and a model checked against the wrong contract says so
+    // and a model loaded as another contract says what it is
     let msg = Model::load(&rt, &dir.join("tiny/clip_image.onnx"), vln::models::contract("depth_encoder")).unwrap_err().to_string();
-    assert!(msg.contains("clip_image.onnx") && msg.contains("`depth`"), "{msg}");
+    assert!(msg.contains("clip_image.onnx") && msg.contains("`clip_image`") && msg.contains("`depth_encoder`"), "{msg}");
 }
 
 /// A library that is not ONNX Runtime (or too old) must be an error, not a panic. Loading is

@@ -7,7 +7,7 @@ use vln::agents::BuildContext;
 use vln::format::capture::SceneCapture;
 use vln::format::episodes::EpisodeSet;
 use vln::format::validate::capture_for;
-use vln::run::store::EpisodeRecord;
+use vln::results::EpisodeRecord;
 use vln::run::waypoints::{landmark_walk, path_positions, Predictor, WaypointsReport};
 use vln::run::EvalConfig;
 
@@ -109,7 +109,7 @@ fn ablation_variants_load_their_models_and_bad_options_are_errors() {
     ] {
         let cfg = config(t.path(), name, &a);
         let (code, _, err) = vln(&["eval", "--config", cfg.to_str().unwrap(), "-q"]);
-        assert_eq!(code, 2, "{name}: {err}");
+        assert_eq!(code, vln::exit_codes::BAD_INPUT, "{name}: {err}");
         assert!(err.contains(want), "{name}: {err}");
     }
 }
@@ -165,7 +165,7 @@ fn landmark_tracker_advances_in_order_along_the_ground_truth_path() {
     let Some(syn) = models("synthetic") else { return };
     let t = tempfile::tempdir().unwrap();
     let cfg = EvalConfig::load(&config(t.path(), "lm", &agent("fild-nav", &syn, "planner = \"oracle\""))).unwrap();
-    let pred = Predictor::build(&cfg, &BuildContext { threads: 1, workers: 1, seed: 0 }).unwrap();
+    let pred = Predictor::build(&cfg, &BuildContext::new(1, 0)).unwrap();
     let scorer = pred.landmarks.clone().expect("landmark scorer");
     let set = EpisodeSet::read(&tiny_data().join("r2r-ce/val_unseen.mcap")).unwrap();
     let plan = vln::synth::plan::SynthPlan::load(&repo_root().join("tests/fixtures/tiny_plan.toml")).unwrap();

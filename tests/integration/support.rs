@@ -113,12 +113,12 @@ pub fn eval_config(dir: &Path, name: &str, agent: &str, extra: &str) -> PathBuf 
 }
 
 /// `vln eval -q` on a config: the run directory and its records in key order.
-pub fn eval_run(cfg: &Path, extra: &[&str]) -> (PathBuf, Vec<vln::run::store::EpisodeRecord>) {
+pub fn eval_run(cfg: &Path, extra: &[&str]) -> (PathBuf, Vec<vln::results::EpisodeRecord>) {
     let mut args = vec!["eval", "--config", cfg.to_str().unwrap(), "-q"];
     args.extend_from_slice(extra);
     let out = vln_ok(&args);
     let dir = PathBuf::from(out.rsplit("results in ").next().unwrap().trim());
-    let mut recs = vln::run::store::read_records(&dir.join("episodes.jsonl")).unwrap();
+    let mut recs = vln::results::io::read_records(&dir.join("episodes.jsonl")).unwrap();
     recs.sort_by_key(|r| r.key());
     (dir, recs)
 }

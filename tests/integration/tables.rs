@@ -250,21 +250,21 @@ fn ablate_rejects_an_unknown_override_key_naming_variant_and_key() {
         "[[variants]]\nname = \"fine\"\n\n[[variants]]\nname = \"typo\"\nset = { \"metrics.max_step\" = 300 }\n",
     );
     let (code, _, err) = vln(&["ablate", "--config", cfg.to_str().unwrap(), "-q"]);
-    assert_eq!(code, 2, "{err}");
+    assert_eq!(code, vln::exit_codes::BAD_INPUT, "{err}");
     assert!(err.contains("variant `typo`") && err.contains("metrics.max_step"), "{err}");
     assert!(!t.path().join("ablations").exists(), "nothing runs when a variant is bad");
 
     // An agent option the agent does not take: caught before any run, too.
     let cfg = ablation_config(t.path(), &base, "", "[[variants]]\nname = \"opt\"\nset = { \"agent.stop_distanse\" = 1.0 }\n");
     let (code, _, err) = vln(&["ablate", "--config", cfg.to_str().unwrap(), "-q"]);
-    assert_eq!(code, 2, "{err}");
+    assert_eq!(code, vln::exit_codes::BAD_INPUT, "{err}");
     assert!(err.contains("variant `opt`") && err.contains("stop_distanse"), "{err}");
     assert!(!t.path().join("ablations").exists());
 
     // An unknown paper table fails before the runs as well.
     let cfg = ablation_config(t.path(), &base, "paper = \"fild-nav\"\ntable = \"7\"", "[[variants]]\nname = \"a\"\n");
     let (code, _, err) = vln(&["ablate", "--config", cfg.to_str().unwrap(), "-q"]);
-    assert_eq!(code, 2);
+    assert_eq!(code, vln::exit_codes::BAD_INPUT);
     assert!(err.contains("no table `7`"), "{err}");
 }
 
@@ -287,7 +287,7 @@ fn table_lays_a_run_beside_a_comparison_table() {
     assert!(std::fs::read_to_string(&out_file).unwrap().contains("\\caption{monoVLN Table 2"));
     // The oracle implements no paper: without --paper that is an error saying what to give.
     let (code, _, err) = vln(&["table", "--run", run.to_str().unwrap()]);
-    assert_eq!(code, 2);
+    assert_eq!(code, vln::exit_codes::USAGE);
     assert!(err.contains("--paper"), "{err}");
     // A paper table alone, and the list.
     assert!(vln_ok(&["table", "--paper", "smart", "--table", "2", "--format", "md"]).contains("GPT-J-6B"));
@@ -334,11 +334,11 @@ fn example_ablation_configs_stand_for_the_papers_rows() {
     }
 }
 
-fn dummy_summary() -> vln::run::eval::RunSummary {
+fn dummy_summary() -> vln::results::RunSummary {
     serde_json::from_value(serde_json::json!({
-        "name": "d", "agent": "x", "convention": "vlnce", "seed": 0, "threads": 1, "episodes_files": [],
-        "data_sources": [], "rows": [], "episodes_run": 0, "wall_seconds": 0.0, "episodes_per_second": 0.0,
-        "vln_version": "0"
+        "format_version": "1.0", "config_hash": "h", "name": "d", "agent": "x", "convention": "vlnce", "seed": 0, "threads": 1,
+        "episodes_files": [], "data_sources": [], "models": [], "rows": [], "episodes_run": 0, "episodes_total": 0,
+        "wall_seconds": 0.0, "episodes_per_second": 0.0, "vln_version": "0"
     }))
     .unwrap()
 }

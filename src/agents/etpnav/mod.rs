@@ -174,6 +174,7 @@ pub const OPTION_KEYS: &[&str] = &["waypoints", "planner", "models", "cache", "h
 pub struct ModelDir {
     pub dir: PathBuf,
     pub runtime: Runtime,
+    log: crate::agents::ModelLog,
 }
 
 impl ModelDir {
@@ -181,8 +182,8 @@ impl ModelDir {
         if !dir.is_dir() {
             return Err(opt_err("models", format!("{} is not a folder (build it with `.venv/bin/python scripts/build_models.py --size tiny|synthetic|reference`)", dir.display())));
         }
-        let runtime = Runtime::new(RuntimeOptions { library: None, threads: ctx.threads.max(1), workers: ctx.workers.max(1), device: Default::default() }).map_err(model_err)?;
-        Ok(ModelDir { dir: dir.to_path_buf(), runtime })
+        let runtime = Runtime::new(RuntimeOptions { library: ctx.ort_library.clone(), threads: ctx.threads.max(1), workers: ctx.workers.max(1), device: Default::default() }).map_err(model_err)?;
+        Ok(ModelDir { dir: dir.to_path_buf(), runtime, log: ctx.models.clone() })
     }
 
     pub fn path(&self, file: &str) -> PathBuf {
@@ -195,7 +196,9 @@ impl ModelDir {
         if !path.is_file() {
             return Err(opt_err("models", format!("{} not found", path.display())));
         }
-        Model::load(&self.runtime, &path, contract(contract_name)).map(Arc::new).map_err(model_err)
+        let model = Model::load(&self.runtime, &path, contract(contract_name)).map_err(model_err)?;
+        self.log.record(&model);
+        Ok(Arc::new(model))
     }
 
     pub fn encoder(&self, file: &str, contract_name: &str, input: ViewInput) -> Result<Arc<ViewEncoder>, AgentError> {
