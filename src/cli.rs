@@ -217,7 +217,15 @@ pub enum BenchCommand {
         #[arg(long)]
         threads: Option<usize>,
     },
-    /// Milliseconds per view of encoder models at several batch sizes.
+    /// Rays per second of the synth renderer on one thread.
+    Render {
+        #[arg(long, default_value_t = 40)]
+        cubes: usize,
+        #[arg(long, default_value_t = 256)]
+        size: u32,
+    },
+    /// Milliseconds per view of encoder models at several batch sizes (compare with
+    /// `.venv/bin/python scripts/models_bench.py`, the same call through Python onnxruntime).
     Encoders {
         models: Vec<PathBuf>,
         #[arg(long, value_delimiter = ',', default_value = "1,12")]

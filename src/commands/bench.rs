@@ -69,6 +69,10 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 let _ = std::fs::remove_dir_all(&dir);
             }
         }
+        BenchCommand::Render { cubes, size } => {
+            let (count, secs, mrays) = vln::synth::render::bench_rays(cubes, size);
+            outln!("{count} cubes of 6 x {size}^2 in {secs:.2} s on one thread: {mrays:.2} M rays/s (best of 3)");
+        }
         BenchCommand::Encoders { models, batches, iters, threads, ort_library } => {
             let mut opts = vln::models::runtime::RuntimeOptions { library: ort_library, ..Default::default() };
             if let Some(t) = threads {

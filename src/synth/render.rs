@@ -485,6 +485,31 @@ pub fn render_pinhole(layout: &SceneLayout, eye: [f64; 3], heading: f64, hfov: f
     RenderScene::new(layout).render_pinhole(eye, heading, hfov, width, height)
 }
 
+/// Rays per second of the renderer on one thread: `count` cube maps of `size` px faces at
+/// lattice nodes of a generated apartment, best of three (`vln bench render`).
+pub fn bench_rays(count: usize, size: u32) -> (usize, f64, f64) {
+    use super::generate::{generate_layout, GenerateOptions};
+    use super::rasterize;
+    let layout = generate_layout("bench", 1, &GenerateOptions::default());
+    let map = rasterize::navmap(&layout, 0.05, 0.18);
+    let nodes = rasterize::lattice(&map, 0.5);
+    let scene = RenderScene::new(&layout);
+    let count = nodes.len().min(count.max(1));
+    let mut secs = f64::INFINITY;
+    for _ in 0..3 {
+        let start = std::time::Instant::now();
+        let mut checksum = 0u64;
+        for p in nodes.iter().step_by((nodes.len() / count).max(1)).take(count) {
+            let cube = scene.render_cube([p[0], p[1] + 1.25, p[2]], size);
+            checksum = checksum.wrapping_add(cube.depth_mm[0][0] as u64);
+        }
+        std::hint::black_box(checksum);
+        secs = secs.min(start.elapsed().as_secs_f64());
+    }
+    let rays = count as f64 * 6.0 * (size as f64) * (size as f64);
+    (count, secs, rays / secs / 1e6)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -606,32 +631,5 @@ mod tests {
         colours.sort();
         colours.dedup();
         assert!(colours.len() > 50, "{} distinct colours", colours.len());
-    }
-
-    #[test]
-    #[ignore]
-    fn measure_rays_per_second() {
-        let layout = generate_layout("bench", 1, &GenerateOptions::default());
-        let map = rasterize::navmap(&layout, 0.05, 0.18);
-        let nodes = rasterize::lattice(&map, 0.5);
-        let scene = RenderScene::new(&layout);
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        let size = 256u32;
-        let count = nodes.len().min(40);
-        // Best of three: the machine is shared.
-        let mut secs = f64::INFINITY;
-        let mut checksum = 0u64;
-        for _ in 0..3 {
-            let start = std::time::Instant::now();
-            pool.install(|| {
-                for p in nodes.iter().step_by((nodes.len() / count).max(1)).take(count) {
-                    let cube = scene.render_cube([p[0], p[1] + 1.25, p[2]], size);
-                    checksum += cube.depth_mm[0][1000] as u64;
-                }
-            });
-            secs = secs.min(start.elapsed().as_secs_f64());
-        }
-        let rays = count as f64 * 6.0 * (size * size) as f64;
-        println!("{count} cubes of 6 x {size}^2 in {secs:.2} s on one thread: {:.2} M rays/s (checksum {checksum})", rays / secs / 1e6);
     }
 }

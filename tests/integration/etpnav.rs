@@ -4,7 +4,6 @@
 
 use crate::support::*;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 use vln::results::EpisodeRecord;
 
 /// An eval config for the tiny data with `[agent] name = "etpnav"` plus `agent_options`.
@@ -17,16 +16,8 @@ fn eval(cfg: &Path, extra: &[&str]) -> (PathBuf, Vec<EpisodeRecord>) {
 }
 
 /// tiny models (and the broken ones), built once per test process under target/.
-fn models() -> Option<&'static Path> {
-    static DIR: OnceLock<Option<PathBuf>> = OnceLock::new();
-    DIR.get_or_init(|| {
-        python()?;
-        let out = repo_root().join("target/vln-test-models");
-        let o = out.to_string_lossy().into_owned();
-        run_python(&repo_root().join("scripts/build_models.py"), &["--size", "tiny", "--out", &o, "--broken"])?;
-        Some(out)
-    })
-    .as_deref()
+fn models() -> &'static Path {
+    crate::support::test_models()
 }
 
 #[test]
@@ -55,7 +46,7 @@ fn oracle_stages_reach_the_goal() {
 
 #[test]
 fn tiny_models_run_and_are_deterministic_across_threads_and_cache() {
-    let Some(m) = models() else { return };
+    let m = models();
     let tiny = m.join("tiny");
     let t = tempfile::tempdir().unwrap();
     let opts = format!("models = \"{}\"", tiny.display());
@@ -93,7 +84,7 @@ fn bad_models_and_options_are_errors_that_name_them() {
     let (code, _, err) = vln(&["eval", "--config", config(t.path(), "etp_badval", "waypoints = \"magic\"").to_str().unwrap(), "-q"]);
     assert_ne!(code, 0);
     assert!(err.contains("waypoints") && err.contains("magic"), "{err}");
-    let Some(m) = models() else { return };
+    let m = models();
     // a NaN-producing image encoder and a depth encoder of the wrong shape, in a copy of tiny
     for (broken, target, want) in [("nan_output", "clip_image", "NaN"), ("wrong_shape", "depth_encoder", "depth")] {
         let dir = t.path().join(format!("models_{broken}"));

@@ -41,10 +41,7 @@ fn valid_data_validates_and_reports_info() {
 
 #[test]
 fn python_reader_finds_every_promised_field() {
-    let Some(out) = run_python(&repo_root().join("scripts/check_format.py"), &["--full-decode", "0.2", tiny_data().to_str().unwrap()]) else {
-        eprintln!("skipped: no Python venv (run scripts/setup.sh)");
-        return;
-    };
+    let out = run_python(&repo_root().join("scripts/check_format.py"), &["--full-decode", "0.2", tiny_data().to_str().unwrap()]);
     assert!(out.contains("check_format: 4 files ok"), "{out}");
 }
 

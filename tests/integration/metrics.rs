@@ -45,10 +45,7 @@ fn dtw_matches_fastdtw_package() {
     let json = serde_json::json!({ "pairs": pairs.iter().map(|(x, y)| serde_json::json!({"x": x, "y": y})).collect::<Vec<_>>() });
     std::fs::write(&input, serde_json::to_vec(&json).unwrap()).unwrap();
     let script = support::repo_root().join("scripts/check_dtw.py");
-    let Some(out) = support::run_python(&script, &[input.to_str().unwrap()]) else {
-        eprintln!("skipping: no Python venv (run scripts/setup.sh)");
-        return;
-    };
+    let out = support::run_python(&script, &[input.to_str().unwrap()]);
     let parsed: serde_json::Value = serde_json::from_str(&out).unwrap();
     let results = parsed["results"].as_array().unwrap();
     assert_eq!(results.len(), pairs.len());

@@ -4,7 +4,6 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
 use serde_json::Value;
 use vln::models::{
@@ -14,19 +13,8 @@ use vln::models::{
 
 use crate::support::{python, repo_root, run_python};
 
-/// tiny + synthetic + broken models, built once per test process under target/.
-fn models_dir() -> Option<&'static Path> {
-    static DIR: OnceLock<Option<PathBuf>> = OnceLock::new();
-    DIR.get_or_init(|| {
-        python()?;
-        let out = repo_root().join("target/vln-test-models");
-        let script = repo_root().join("scripts/build_models.py");
-        let o = out.to_string_lossy().into_owned();
-        run_python(&script, &["--size", "tiny", "--out", &o, "--broken"])?;
-        run_python(&script, &["--size", "synthetic", "--out", &o])?;
-        Some(out)
-    })
-    .as_deref()
+fn models_dir() -> &'static Path {
+    crate::support::test_models()
 }
 
 fn runtime() -> Runtime {
@@ -63,7 +51,7 @@ fn parse_f(v: &Value) -> f32 {
 
 #[test]
 fn tiny_models_match_python_onnxruntime() {
-    let Some(dir) = models_dir() else { return };
+    let dir = models_dir();
     let rt = runtime();
     let tmp = tempfile::tempdir().unwrap();
     let files = onnx_files(&dir.join("tiny"));
@@ -76,7 +64,7 @@ fn tiny_models_match_python_onnxruntime() {
         let spec: serde_json::Map<String, Value> = inputs.iter().map(|(n, t)| (n.clone(), tensor_json(t))).collect();
         let inp = tmp.path().join(format!("in{i}.json"));
         std::fs::write(&inp, serde_json::to_string(&spec).unwrap()).unwrap();
-        let out = run_python(&repo_root().join("scripts/models_run.py"), &[f.to_str().unwrap(), inp.to_str().unwrap()]).unwrap();
+        let out = run_python(&repo_root().join("scripts/models_run.py"), &[f.to_str().unwrap(), inp.to_str().unwrap()]);
         let theirs: HashMap<String, Value> = serde_json::from_str(&out).unwrap();
         for (name, t) in &ours {
             let p = &theirs[name];
@@ -99,7 +87,7 @@ fn tiny_models_match_python_onnxruntime() {
 
 #[test]
 fn broken_models_give_clear_errors() {
-    let Some(dir) = models_dir() else { return };
+    let dir = models_dir();
     let rt = runtime();
     let b = dir.join("broken");
     let e = Model::load(&rt, &b.join("renamed_input.onnx"), None).unwrap_err();
@@ -146,7 +134,13 @@ fn broken_models_give_clear_errors() {
 /// once per process, so this runs in a child process of the test binary.
 #[test]
 fn wrong_runtime_library_is_a_clear_error() {
-    if std::env::var_os("VLN_MODELS_CHILD").is_some() {
+    // In the child process this test only tries the library it was given.
+    if let Some(lib) = std::env::var_os("VLN_MODELS_CHILD") {
+        let opts = RuntimeOptions { library: Some(PathBuf::from(lib)), ..RuntimeOptions::with_threads(1, 1) };
+        match Runtime::new(opts) {
+            Ok(_) => panic!("a wrong library was accepted"),
+            Err(e) => println!("CHILD-ERROR: {e}"),
+        }
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
@@ -170,7 +164,7 @@ fn wrong_runtime_library_is_a_clear_error() {
     }
     for (what, lib) in libs {
         let out = Command::new(std::env::current_exe().unwrap())
-            .args(["models::runtime_child", "--exact", "--nocapture", "--test-threads=1"])
+            .args(["models::wrong_runtime_library_is_a_clear_error", "--exact", "--nocapture", "--test-threads=1"])
             .env("VLN_MODELS_CHILD", &lib)
             .output()
             .unwrap();
@@ -184,23 +178,11 @@ fn wrong_runtime_library_is_a_clear_error() {
 }
 
 #[test]
-fn runtime_child() {
-    let Some(lib) = std::env::var_os("VLN_MODELS_CHILD") else { return };
-    let opts = RuntimeOptions { library: Some(PathBuf::from(lib)), ..RuntimeOptions::with_threads(1, 1) };
-    match Runtime::new(opts) {
-        Ok(_) => panic!("a wrong library was accepted"),
-        Err(e) => println!("CHILD-ERROR: {e}"),
-    }
-}
-
-#[test]
 fn missing_runtime_and_cuda_are_clear_errors() {
     let opts = RuntimeOptions { library: Some("/nonexistent/libonnxruntime.so".into()), ..Default::default() };
     let msg = Runtime::new(opts).unwrap_err().to_string();
     assert!(msg.contains("/nonexistent/libonnxruntime.so") && msg.contains("bash scripts/setup.sh"), "{msg}");
-    if python().is_none() {
-        return;
-    }
+    python();
     let opts = RuntimeOptions { device: vln::models::Device::Cuda, ..RuntimeOptions::with_threads(1, 1) };
     let msg = Runtime::new(opts).unwrap_err().to_string();
     assert!(msg.contains("cuda") && msg.contains("device = \"cpu\""), "{msg}");
@@ -218,7 +200,7 @@ fn view(seed: u64) -> Vec<u8> {
 
 #[test]
 fn cache_is_identical_to_no_cache_and_encodes_once() {
-    let Some(dir) = models_dir() else { return };
+    let dir = models_dir();
     let rt = Runtime::new(RuntimeOptions::with_threads(2, 2)).unwrap();
     let clip = Model::load(&rt, &dir.join("tiny/clip_image.onnx"), None).unwrap();
     let views: Vec<Vec<u8>> = (0..8).map(view).collect();
@@ -262,7 +244,7 @@ fn cache_is_identical_to_no_cache_and_encodes_once() {
 
 #[test]
 fn tokenizers_cover_the_synthetic_vocabulary() {
-    let Some(dir) = models_dir() else { return };
+    let dir = models_dir();
     let tiny = dir.join("tiny");
     let bert = TextTokenizer::for_model(&tiny.join("text_encoder.onnx"), "text_encoder", 80).unwrap();
     let text = "Walk past the red sofa, turn left at the coffee table and stop by the tv stand.";
@@ -329,7 +311,7 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 
 #[test]
 fn synthetic_clip_matches_views_to_their_words() {
-    let Some(dir) = models_dir() else { return };
+    let dir = models_dir();
     let rt = runtime();
     let syn = dir.join("synthetic");
     let img = Model::load(&rt, &syn.join("clip_image.onnx"), None).unwrap();
@@ -369,7 +351,7 @@ fn synthetic_clip_matches_views_to_their_words() {
 
 #[test]
 fn synthetic_waypoints_follow_free_space() {
-    let Some(dir) = models_dir() else { return };
+    let dir = models_dir();
     let rt = runtime();
     let syn = dir.join("synthetic");
     let depth = Model::load(&rt, &syn.join("depth_encoder.onnx"), None).unwrap();
@@ -390,7 +372,7 @@ fn synthetic_waypoints_follow_free_space() {
 
 #[test]
 fn check_dir_reports_every_model() {
-    let Some(dir) = models_dir() else { return };
+    let dir = models_dir();
     let reports = check_dir(&dir.join("tiny"), &RuntimeOptions::with_threads(1, 1)).unwrap();
     assert!(reports.len() >= 19);
     for r in &reports {
@@ -400,41 +382,8 @@ fn check_dir_reports_every_model() {
     let table = render_table(&reports);
     assert!(table.contains("| clip_image.onnx | clip_image |"), "{table}");
     let broken = check_dir(&dir.join("broken"), &RuntimeOptions::with_threads(1, 1)).unwrap();
-    assert_eq!(broken.len(), 3);
+    assert_eq!(broken.len(), 4);
     assert!(broken.iter().all(|r| r.error.is_some()));
     assert!(render_table(&broken).contains("FAIL"));
 }
 
-/// `cargo test --test integration models::bench_reference_encoders -- --ignored --nocapture`
-/// (the compute is in ONNX Runtime, so the debug build measures the same thing)
-/// Builds the reference CLIP image tower and DD-PPO depth ResNet under models/reference and
-/// prints ms per view through vln and through Python onnxruntime, batch 1 and 12.
-#[test]
-#[ignore]
-fn bench_reference_encoders() {
-    let Some(_) = python() else { return };
-    let out = repo_root().join("models");
-    let o = out.to_string_lossy().into_owned();
-    let refdir = out.join("reference");
-    let want = ["clip_image", "depth_encoder"];
-    let missing: Vec<&str> = want.iter().copied().filter(|m| !refdir.join(format!("{m}.onnx")).exists()).collect();
-    if !missing.is_empty() {
-        let mut args = vec!["--size", "reference", "--out", &o, "--only"];
-        args.extend(missing);
-        run_python(&repo_root().join("scripts/build_models.py"), &args).unwrap();
-    }
-    let threads: usize = std::env::var("VLN_BENCH_THREADS").ok().and_then(|s| s.parse().ok()).unwrap_or(2);
-    let iters: usize = std::env::var("VLN_BENCH_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
-    let files: Vec<PathBuf> = want.iter().map(|m| refdir.join(format!("{m}.onnx"))).collect();
-    let ours = vln::models::bench_encoders(&files, &RuntimeOptions::with_threads(threads, 1), &[1, 12], iters).unwrap();
-    let mut args: Vec<String> = files.iter().map(|f| f.to_string_lossy().into_owned()).collect();
-    args.extend(["--batch", "1", "12", "--threads", &threads.to_string(), "--iters", &iters.to_string()].map(String::from));
-    let argv: Vec<&str> = args.iter().map(String::as_str).collect();
-    let py = run_python(&repo_root().join("scripts/models_bench.py"), &argv).unwrap();
-    let theirs: Vec<Value> = py.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    println!("| model | batch | threads | vln ms/view | python ms/view |\n|---|---:|---:|---:|---:|");
-    for r in &ours {
-        let p = theirs.iter().find(|p| p["model"] == r.model.as_str() && p["batch"] == r.batch).unwrap();
-        println!("| {} | {} | {} | {:.2} | {:.2} |", r.model, r.batch, r.threads, r.ms_per_view, p["ms_per_view"].as_f64().unwrap());
-    }
-}

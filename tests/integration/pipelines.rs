@@ -11,15 +11,11 @@ use vln::results::EpisodeRecord;
 use vln::run::waypoints::{landmark_walk, path_positions, Predictor, WaypointsReport};
 use vln::run::EvalConfig;
 
-fn models(size: &str) -> Option<PathBuf> {
-    let d = repo_root().join("models").join(size);
-    if d.join("fild_planner.onnx").is_file() && d.join("mvtopo_fusion.onnx").is_file() {
-        Some(d)
-    } else {
-        assert!(std::env::var_os("CI").is_none(), "CI=true but {} is not built: run scripts/setup.sh", d.display());
-        eprintln!("skipping: {} not built (.venv/bin/python scripts/build_models.py --size {size})", d.display());
-        None
-    }
+/// A model set of the test build (target/vln-test-models), built on first use.
+fn models(size: &str) -> PathBuf {
+    let d = crate::support::test_models().join(size);
+    assert!(d.join("fild_planner.onnx").is_file() && d.join("mvtopo_fusion.onnx").is_file(), "{} lacks the FILD-Nav / MV-Topo models", d.display());
+    d
 }
 
 /// A config for the tiny data's R2R-CE split only (fewer, shorter episodes).
@@ -37,7 +33,7 @@ fn agent(name: &str, m: &Path, extra: &str) -> String {
 
 #[test]
 fn fild_and_mvtopo_run_with_tiny_and_synthetic_models_and_ignore_the_thread_count() {
-    let (Some(tiny), Some(syn)) = (models("tiny"), models("synthetic")) else { return };
+    let (tiny, syn) = (models("tiny"), models("synthetic"));
     let t = tempfile::tempdir().unwrap();
     for (name, a) in [
         ("fild_tiny", agent("fild-nav", &tiny, "")),
@@ -70,7 +66,7 @@ fn fild_and_mvtopo_run_with_tiny_and_synthetic_models_and_ignore_the_thread_coun
 
 #[test]
 fn ablation_variants_load_their_models_and_bad_options_are_errors() {
-    let Some(tiny) = models("tiny") else { return };
+    let tiny = models("tiny");
     let t = tempfile::tempdir().unwrap();
     let variants = [
         ("mv_none", agent("mv-topo", &tiny, "fusion = \"none\"")),
@@ -123,7 +119,7 @@ fn waypoints(cfg: &Path) -> WaypointsReport {
 
 #[test]
 fn waypoint_metrics_oracle_is_exact_and_predictors_are_scored() {
-    let Some(syn) = models("synthetic") else { return };
+    let syn = models("synthetic");
     let t = tempfile::tempdir().unwrap();
     let oracle = waypoints(&config(t.path(), "wp_oracle", "name = \"etpnav\"\nwaypoints = \"oracle\""));
     let row = &oracle.rows[0].summary;
@@ -162,7 +158,7 @@ fn footprint_distance(o: &vln::synth::layout::Object, p: [f64; 3]) -> f64 {
 /// agent is near that object, and reach the last one.
 #[test]
 fn landmark_tracker_advances_in_order_along_the_ground_truth_path() {
-    let Some(syn) = models("synthetic") else { return };
+    let syn = models("synthetic");
     let t = tempfile::tempdir().unwrap();
     let cfg = EvalConfig::load(&config(t.path(), "lm", &agent("fild-nav", &syn, "planner = \"oracle\""))).unwrap();
     let pred = Predictor::build(&cfg, &BuildContext::new(1, 0)).unwrap();

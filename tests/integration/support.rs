@@ -8,26 +8,20 @@ pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The project's Python (the venv scripts/setup.sh makes). Tests that compare against PyPI
-/// packages need it; under CI its absence is a failure, elsewhere the caller may skip.
-pub fn python() -> Option<PathBuf> {
+/// The project's Python (the venv scripts/setup.sh makes). A test that needs it and finds
+/// none fails saying what to run: it never passes without having tested anything.
+pub fn python() -> PathBuf {
     if let Ok(p) = std::env::var("VLN_PYTHON") {
-        return Some(PathBuf::from(p));
+        return PathBuf::from(p);
     }
     let venv = repo_root().join(".venv/bin/python");
-    if venv.exists() {
-        return Some(venv);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("CI=true but no .venv/bin/python: run scripts/setup.sh first");
-    }
-    None
+    assert!(venv.exists(), "this test needs the project's Python venv ({}): run `bash scripts/setup.sh` first", venv.display());
+    venv
 }
 
 /// Run a Python script of the repo with arguments; panics with its stderr when it fails.
-pub fn run_python(script: &Path, args: &[&str]) -> Option<String> {
-    let py = python()?;
-    let out = Command::new(py).arg(script).args(args).output().expect("spawn python");
+pub fn run_python(script: &Path, args: &[&str]) -> String {
+    let out = Command::new(python()).arg(script).args(args).output().expect("spawn python");
     assert!(
         out.status.success(),
         "{} failed:\n{}\n{}",
@@ -35,7 +29,21 @@ pub fn run_python(script: &Path, args: &[&str]) -> Option<String> {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    Some(String::from_utf8_lossy(&out.stdout).into_owned())
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// tiny + synthetic + broken model sets, built once per test process under target/ by
+/// scripts/build_models.py (the tiny set takes about a second).
+pub fn test_models() -> &'static Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let out = repo_root().join("target/vln-test-models");
+        let script = repo_root().join("scripts/build_models.py");
+        let o = out.to_string_lossy().into_owned();
+        run_python(&script, &["--size", "tiny", "--out", &o, "--broken"]);
+        run_python(&script, &["--size", "synthetic", "--out", &o]);
+        out
+    })
 }
 
 /// Path of the built `vln` binary.
