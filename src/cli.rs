@@ -194,6 +194,28 @@ pub enum BenchCommand {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// Measure the fast-marching geodesic distance (and each episode's
+    /// `info.geodesic_distance`) against the exact shortest path in the navigable region.
+    Geodesic {
+        /// Episodes files (default: the bundled R2R-CE val_seen, val_unseen, train and RxR-CE
+        /// val_unseen).
+        #[arg(long, num_args = 1..)]
+        episodes: Vec<PathBuf>,
+        /// Scene captures directory (default: `<episodes file dir>/../scenes`).
+        #[arg(long)]
+        scenes: Option<PathBuf>,
+        /// Random navigable points per scene map, measured against one random goal (0: none).
+        #[arg(long, default_value_t = 200)]
+        points: usize,
+        /// Seed for the random points.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also list every episode's distances.
+        #[arg(long)]
+        list: bool,
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Milliseconds per view of encoder models at several batch sizes.
     Encoders {
         models: Vec<PathBuf>,

@@ -1,8 +1,13 @@
 use super::ExitStatus;
 use crate::cli::BenchCommand;
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 use vln::format::capture::SceneCapture;
 use vln::format::cubemap::Channels;
+use vln::nav::exact::ExactGeodesic;
+use vln::nav::geodesic::DistanceField;
 
 pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
     match cmd {
@@ -69,6 +74,10 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 let _ = std::fs::remove_dir_all(&dir);
             }
         }
+        BenchCommand::Geodesic { episodes, scenes, points, seed, list, threads } => {
+            let threads = super::init_threads(threads)?;
+            geodesic(&episodes, scenes.as_deref(), points, seed, list, threads)?;
+        }
         BenchCommand::Encoders { models, batches, iters, threads, ort_library } => {
             let mut opts = vln::models::runtime::RuntimeOptions { library: ort_library, ..Default::default() };
             if let Some(t) = threads {
@@ -89,4 +98,241 @@ fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
     let d = std::path::PathBuf::from("target/bench-runs").join(vln::run::eval::utc_stamp());
     std::fs::create_dir_all(&d)?;
     Ok(d)
+}
+
+/// The episodes files `vln bench geodesic` measures by default: every bundled one.
+const BUNDLED_EPISODES: [&str; 4] = ["episodes/r2r-ce/val_seen.mcap", "episodes/r2r-ce/val_unseen.mcap", "episodes/r2r-ce/train.mcap", "episodes/rxr-ce/val_unseen.mcap"];
+
+/// One distance measured against the exact one.
+struct Compared {
+    label: String,
+    exact: f64,
+    got: f64,
+}
+
+impl Compared {
+    fn rel(&self) -> f64 {
+        (self.got - self.exact) / self.exact
+    }
+}
+
+/// Mean and extremes of the relative errors, signed and absolute, as table rows.
+fn error_rows(what: &str, v: &[Compared]) {
+    let errs: Vec<f64> = v.iter().map(Compared::rel).filter(|e| e.is_finite()).collect();
+    if errs.is_empty() {
+        println!("| {what}: compared | 0 |");
+        return;
+    }
+    let n = errs.len() as f64;
+    let mean = errs.iter().sum::<f64>() / n;
+    let mean_abs = errs.iter().map(|e| e.abs()).sum::<f64>() / n;
+    let lo = errs.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = errs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let over = errs.iter().filter(|e| e.abs() > 0.01).count();
+    let longer = errs.iter().filter(|&&e| e > 1e-9).count();
+    let shorter = errs.iter().filter(|&&e| e < -1e-9).count();
+    println!("| {what}: compared | {} (longer than exact {longer}, shorter {shorter}, infinite {}) |", errs.len(), v.len() - errs.len());
+    println!("| {what}: mean signed / mean absolute error | {:+.3} % / {:.3} % |", 100.0 * mean, 100.0 * mean_abs);
+    println!("| {what}: most short / most long | {:+.3} % / {:+.3} % |", 100.0 * lo, 100.0 * hi);
+    println!("| {what}: max absolute error; share above 1 % | {:.3} %; {over} of {} |", 100.0 * lo.abs().max(hi.abs()), errs.len());
+}
+
+fn worst_rows(what: &str, v: &[Compared], k: usize) {
+    let mut idx: Vec<usize> = (0..v.len()).collect();
+    idx.sort_by(|&a, &b| v[b].rel().abs().total_cmp(&v[a].rel().abs()).then(a.cmp(&b)));
+    println!("\n{what}: the {k} largest errors\n\n| episode | exact m | measured m | error |\n|---|---:|---:|---:|");
+    for &i in idx.iter().take(k) {
+        let c = &v[i];
+        println!("| {} | {:.4} | {:.4} | {:+.3} % |", c.label, c.exact, c.got, 100.0 * c.rel());
+    }
+}
+
+/// A uniformly random point of a random free cell (strictly inside it).
+fn random_free_point(map: &vln::nav::NavMap, free: &[usize], rng: &mut rand_chacha::ChaCha8Rng) -> vln::geometry::Point3 {
+    use rand::Rng;
+    let i = free[rng.random_range(0..free.len())];
+    let [x0, z0] = [map.origin[0] + (i % map.width) as f64 * map.resolution, map.origin[1] + (i / map.width) as f64 * map.resolution];
+    let (u, w): (f64, f64) = (rng.random_range(0.001..0.999), rng.random_range(0.001..0.999));
+    [x0 + u * map.resolution, map.floor_y, z0 + w * map.resolution]
+}
+
+/// An independent check of an exact path through the map's own point test: every leg sampled
+/// at 1/64 cell, each sample navigable or within 1e-9 m of a navigable point (legs may run
+/// along cell edges, which the half-open cells leave on their blocked side).
+fn path_in_free_space(map: &vln::nav::NavMap, path: &[[f64; 2]]) -> bool {
+    const E: f64 = 1e-9;
+    path.windows(2).all(|w| {
+        let n = (((w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) / map.resolution * 64.0).ceil() as usize).max(1);
+        (1..n).all(|i| {
+            let t = i as f64 / n as f64;
+            let (x, z) = (w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1]));
+            [(-E, -E), (E, -E), (-E, E), (E, E)].iter().any(|&(dx, dz)| map.is_navigable_xz(x + dx, z + dz))
+        })
+    })
+}
+
+/// `vln bench geodesic`: every episode's start-goal distance from the fast-marching field (and
+/// from `info.geodesic_distance`) against the exact shortest path, plus random points.
+fn geodesic(files: &[PathBuf], scenes: Option<&Path>, points: usize, seed: u64, list: bool, threads: usize) -> anyhow::Result<()> {
+    use rand::SeedableRng;
+    let t_all = Instant::now();
+    let files: Vec<PathBuf> = if files.is_empty() { BUNDLED_EPISODES.iter().map(PathBuf::from).collect() } else { files.to_vec() };
+    // Open every capture the episodes name, once.
+    let mut captures: BTreeMap<PathBuf, SceneCapture> = BTreeMap::new();
+    // (file label, episode, capture path)
+    let mut tasks = Vec::new();
+    let mut total = 0;
+    let mut files_labels = Vec::new();
+    for f in &files {
+        let set = vln::format::episodes::EpisodeSet::read(f)?;
+        let dir = scenes.map(Path::to_path_buf).unwrap_or_else(|| vln::format::validate::default_scenes_dir(f));
+        let label = format!("{} {}", set.info.dataset, set.info.split);
+        files_labels.push(label.clone());
+        for ep in set.episodes {
+            total += 1;
+            let cap = vln::format::validate::capture_for(&dir, &ep.scene_id, &set.info.dataset);
+            if !captures.contains_key(&cap) {
+                captures.insert(cap.clone(), SceneCapture::open(&cap)?);
+            }
+            tasks.push((label.clone(), ep, cap));
+        }
+    }
+    // One exact visibility graph per floor map of each capture.
+    let t_build = Instant::now();
+    let mut graphs: BTreeMap<(PathBuf, usize), ExactGeodesic> = BTreeMap::new();
+    let mut map_rows = Vec::new();
+    for (path, cap) in &captures {
+        for (k, map) in cap.header.navmaps.iter().enumerate() {
+            let t = Instant::now();
+            let g = ExactGeodesic::new(map);
+            map_rows.push(format!(
+                "| {} floor {} | {}x{} | {} | {} | {} | {:.2} |",
+                path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                map.floor,
+                map.width,
+                map.height,
+                map.free_count(),
+                g.corner_count(),
+                g.edge_count(),
+                t.elapsed().as_secs_f64()
+            ));
+            graphs.insert((path.clone(), k), g);
+        }
+    }
+    let build_s = t_build.elapsed().as_secs_f64();
+    let map_index = |cap: &SceneCapture, p: vln::geometry::Point3| -> Option<usize> {
+        let m = cap.navmap_at(p)?;
+        cap.header.navmaps.iter().position(|n| std::ptr::eq(n, m))
+    };
+    // Per episode: (field, info, exact) or why it was skipped.
+    let t_eps = Instant::now();
+    let results: Vec<Result<(String, f64, f64, f64, usize, f64), String>> = tasks
+        .par_iter()
+        .map(|(label, ep, cap_path)| {
+            let name = format!("{label} #{}", ep.episode_id);
+            let cap = &captures[cap_path];
+            let goal = ep.goal().ok_or_else(|| format!("{name}: no goal"))?.position;
+            let k = map_index(cap, ep.start_position).ok_or_else(|| format!("{name}: no map"))?;
+            let map = &cap.header.navmaps[k];
+            if !map.is_navigable(ep.start_position) || !map.is_navigable(goal) {
+                return Err(format!("{name}: start or goal not navigable"));
+            }
+            let field = DistanceField::from_goal(map, goal).map_err(|e| format!("{name}: {e}"))?;
+            let fd = field.distance(ep.start_position);
+            // The polyline the synthesiser writes reference paths from.
+            let pd: f64 = field.path_from(ep.start_position).map_or(f64::INFINITY, |p| p.windows(2).map(|w| vln::geometry::distance_xz(w[0], w[1])).sum());
+            let ef = graphs[&(cap_path.clone(), k)].from_goal(goal).ok_or_else(|| format!("{name}: goal outside the region"))?;
+            let exact = ef.distance(ep.start_position).ok_or_else(|| format!("{name}: no exact path"))?;
+            let path = ef.path(ep.start_position).unwrap_or_default();
+            let len: f64 = path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+            if (len - exact).abs() > 1e-6 * exact.max(1.0) || !path_in_free_space(map, &path) {
+                return Err(format!("{name}: exact path failed its check ({len} m vs {exact} m)"));
+            }
+            Ok((name, fd, ep.info.geodesic_distance, exact, path.len() - 2, pd))
+        })
+        .collect();
+    let eps_s = t_eps.elapsed().as_secs_f64();
+    let mut field_cmp = Vec::new();
+    let mut info_cmp = Vec::new();
+    let mut skipped = Vec::new();
+    let mut bend_counts = Vec::new();
+    let mut path_cmp = Vec::new();
+    for r in results {
+        match r {
+            Ok((label, fd, info, exact, bends, pd)) => {
+                path_cmp.push(Compared { label: label.clone(), exact, got: pd });
+                field_cmp.push(Compared { label: label.clone(), exact, got: fd });
+                bend_counts.push(bends);
+                info_cmp.push(Compared { label, exact, got: info });
+            }
+            Err(why) => skipped.push(why),
+        }
+    }
+    // Random points: per map, one random goal and `points` random navigable points.
+    let t_pts = Instant::now();
+    let keys: Vec<&(PathBuf, usize)> = graphs.keys().collect();
+    let point_cmp: Vec<Compared> = keys
+        .par_iter()
+        .flat_map_iter(|key| {
+            let (path, k) = key;
+            let map = &captures[path].header.navmaps[*k];
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(vln::synth::plan::derive_seed(seed, &format!("{name}/{k}")));
+            let free: Vec<usize> = (0..map.cells.len()).filter(|&i| map.cells[i] != 0).collect();
+            let mut out = Vec::new();
+            if free.is_empty() || points == 0 {
+                return out.into_iter();
+            }
+            let goal = random_free_point(map, &free, &mut rng);
+            let (Ok(field), Some(exact)) = (DistanceField::from_goal(map, goal), graphs[*key].from_goal(goal)) else { return out.into_iter() };
+            for i in 0..points {
+                let p = random_free_point(map, &free, &mut rng);
+                if let Some(e) = exact.distance(p) {
+                    if e > 0.0 {
+                        out.push(Compared { label: format!("{name} point {i}"), exact: e, got: field.distance(p) });
+                    }
+                }
+            }
+            out.into_iter()
+        })
+        .collect();
+    let pts_s = t_pts.elapsed().as_secs_f64();
+
+    println!("Exact reference: Euclidean shortest path in the union of closed navigable cell squares (diagonal-only contacts closed), by visibility graph over the reflex corners.\n");
+    println!("| map | cells | free | reflex corners | visibility edges | build s |\n|---|---|---:|---:|---:|---:|");
+    for r in &map_rows {
+        println!("{r}");
+    }
+    println!("\n| figure | value |\n|---|---|");
+    println!("| threads | {threads} |");
+    println!("| episodes files | {} |", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", "));
+    println!("| episodes compared | {} of {total} |", field_cmp.len());
+    error_rows("field, start to goal", &field_cmp);
+    for f in &files_labels {
+        let sub: Vec<&Compared> = field_cmp.iter().filter(|c| c.label.starts_with(&format!("{f} #"))).collect();
+        let errs: Vec<f64> = sub.iter().map(|c| c.rel()).collect();
+        if !errs.is_empty() {
+            let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+            let hi = errs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let lo = errs.iter().copied().fold(f64::INFINITY, f64::min);
+            println!("| field, {f} ({} episodes): mean signed / most short / most long | {:+.3} % / {:+.3} % / {:+.3} % |", errs.len(), 100.0 * mean, 100.0 * lo, 100.0 * hi);
+        }
+    }
+    error_rows("info.geodesic_distance", &info_cmp);
+    error_rows("length of the field's path_from(start) polyline", &path_cmp);
+    error_rows(&format!("field at random points ({points} per map, one random goal each)"), &point_cmp);
+    println!("| time: exact graphs / episodes (field + exact) / random points / total | {build_s:.2} s / {eps_s:.2} s / {pts_s:.2} s / {:.2} s |", t_all.elapsed().as_secs_f64());
+    worst_rows("Field vs exact", &field_cmp, 5);
+    worst_rows("info.geodesic_distance vs exact", &info_cmp, 5);
+    worst_rows("Field vs exact at random points", &point_cmp, 5);
+    if list {
+        println!("\nEvery episode\n\n| episode | exact m | corners on the exact path | field m | info m | field error |\n|---|---:|---:|---:|---:|---:|");
+        for ((f, i), b) in field_cmp.iter().zip(&info_cmp).zip(&bend_counts) {
+            println!("| {} | {:.4} | {b} | {:.4} | {:.4} | {:+.3} % |", f.label, f.exact, f.got, i.got, 100.0 * f.rel());
+        }
+    }
+    if !skipped.is_empty() {
+        println!("\nSkipped: {}", skipped.join("; "));
+    }
+    Ok(())
 }
