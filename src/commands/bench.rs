@@ -103,6 +103,17 @@ fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
 /// The episodes files `vln bench geodesic` measures by default: every bundled one.
 const BUNDLED_EPISODES: [&str; 4] = ["episodes/r2r-ce/val_seen.mcap", "episodes/r2r-ce/val_unseen.mcap", "episodes/r2r-ce/train.mcap", "episodes/rxr-ce/val_unseen.mcap"];
 
+/// One episode's start-goal distances and the corners its exact path turns at.
+struct EpisodeMeasure {
+    label: String,
+    field: f64,
+    info: f64,
+    exact: f64,
+    corners: usize,
+    /// Length of the field's `path_from` polyline.
+    path_len: f64,
+}
+
 /// One distance measured against the exact one.
 struct Compared {
     label: String,
@@ -226,7 +237,7 @@ fn geodesic(files: &[PathBuf], scenes: Option<&Path>, points: usize, seed: u64, 
     };
     // Per episode: (field, info, exact) or why it was skipped.
     let t_eps = Instant::now();
-    let results: Vec<Result<(String, f64, f64, f64, usize, f64), String>> = tasks
+    let results: Vec<Result<EpisodeMeasure, String>> = tasks
         .par_iter()
         .map(|(label, ep, cap_path)| {
             let name = format!("{label} #{}", ep.episode_id);
@@ -248,7 +259,7 @@ fn geodesic(files: &[PathBuf], scenes: Option<&Path>, points: usize, seed: u64, 
             if (len - exact).abs() > 1e-6 * exact.max(1.0) || !path_in_free_space(map, &path) {
                 return Err(format!("{name}: exact path failed its check ({len} m vs {exact} m)"));
             }
-            Ok((name, fd, ep.info.geodesic_distance, exact, path.len() - 2, pd))
+            Ok(EpisodeMeasure { label: name, field: fd, info: ep.info.geodesic_distance, exact, corners: path.len() - 2, path_len: pd })
         })
         .collect();
     let eps_s = t_eps.elapsed().as_secs_f64();
@@ -259,7 +270,7 @@ fn geodesic(files: &[PathBuf], scenes: Option<&Path>, points: usize, seed: u64, 
     let mut path_cmp = Vec::new();
     for r in results {
         match r {
-            Ok((label, fd, info, exact, bends, pd)) => {
+            Ok(EpisodeMeasure { label, field: fd, info, exact, corners: bends, path_len: pd }) => {
                 path_cmp.push(Compared { label: label.clone(), exact, got: pd });
                 field_cmp.push(Compared { label: label.clone(), exact, got: fd });
                 bend_counts.push(bends);
