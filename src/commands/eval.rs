@@ -6,6 +6,7 @@ use vln::run::eval::{run_eval, RunOptions};
 use vln::run::EvalConfig;
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<ExitStatus> {
+    super::check_run_overrides(args.run.threads, args.run.limit)?;
     let cfg = EvalConfig::load(&args.config)?;
     let opts = RunOptions { resume: args.resume, threads: args.run.threads, out: args.run.out, limit: args.run.limit };
     let outcome = run_eval(&cfg, &opts, &Progress::new(args.run.quiet))?;

@@ -64,17 +64,29 @@ pub struct UsageError(pub String);
 
 /// The exit code for an error a command returned (see `vln::exit_codes`).
 pub fn exit_code_of(err: &anyhow::Error) -> i32 {
-    use vln::run::config::ConfigError;
     use vln::run::eval::EvalError;
     for cause in err.chain() {
-        if cause.downcast_ref::<UsageError>().is_some() || matches!(cause.downcast_ref::<ConfigError>(), Some(ConfigError::Override(_))) {
+        if cause.downcast_ref::<UsageError>().is_some() {
             return exit_codes::USAGE;
         }
-        if cause.downcast_ref::<EvalError>().is_some_and(EvalError::after_start) {
+        // Errors the library boxes (an ablation variant's run) are boxed in the chain too.
+        let eval = cause.downcast_ref::<EvalError>().or_else(|| cause.downcast_ref::<Box<EvalError>>().map(|b| &**b));
+        if eval.is_some_and(EvalError::after_start) {
             return exit_codes::RUN_FAILED;
         }
     }
     exit_codes::BAD_INPUT
+}
+
+/// `--threads` and `--limit` in range, before anything is read (exit 2 otherwise).
+pub fn check_run_overrides(threads: Option<usize>, limit: Option<usize>) -> Result<(), UsageError> {
+    if let Some(t) = threads {
+        vln::run::config::resolve_threads(t).map_err(|e| UsageError(format!("--threads {e}")))?;
+    }
+    if limit == Some(0) {
+        return Err(UsageError("--limit must be at least 1 (leave it out to run every episode)".into()));
+    }
+    Ok(())
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {

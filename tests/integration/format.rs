@@ -60,31 +60,11 @@ fn truncated_capture_is_a_clear_error() {
     assert!(err.contains("tiny_s00.r2r-ce.mcap"), "{err}");
 }
 
-/// Rewrite an MCAP file message by message, letting `edit` drop or change messages.
-fn rewrite(path: &Path, edit: impl Fn(&str, &[u8]) -> Option<Vec<u8>>) {
-    let bytes = std::fs::read(path).unwrap();
-    let out = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new().chunk_size(None).create(out).unwrap();
-    let mut last_time = None;
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        if last_time.is_some_and(|t| t != m.log_time) {
-            w.flush().unwrap();
-        }
-        last_time = Some(m.log_time);
-        if let Some(data) = edit(&m.channel.topic, &m.data) {
-            let msg = mcap::Message { channel: m.channel.clone(), sequence: m.sequence, log_time: m.log_time, publish_time: m.publish_time, data: data.into() };
-            w.write(&msg).unwrap();
-        }
-    }
-    w.finish().unwrap();
-}
-
 #[test]
 fn missing_channel_is_named() {
     let d = tiny_copy();
     let path = capture(d.path());
-    rewrite(&path, |topic, data| (topic != "/lattice/depth/up").then(|| data.to_vec()));
+    rewrite_mcap(&path, |topic, data| (topic != "/lattice/depth/up").then(|| data.to_vec()));
     let (code, _, err) = vln(&["episodes", "validate", path.to_str().unwrap()]);
     assert_ne!(code, 0);
     assert!(err.contains("missing channel `/lattice/depth/up`") && err.contains("tiny_s00.r2r-ce.mcap"), "{err}");
@@ -94,7 +74,7 @@ fn missing_channel_is_named() {
 fn wrong_image_size_names_the_record() {
     let d = tiny_copy();
     let path = capture(d.path());
-    rewrite(&path, |topic, data| {
+    rewrite_mcap(&path, |topic, data| {
         if topic != "/lattice/rgb/left" {
             return Some(data.to_vec());
         }

@@ -130,3 +130,36 @@ pub fn eval_run(cfg: &Path, extra: &[&str]) -> (PathBuf, Vec<vln::results::Episo
     recs.sort_by_key(|r| r.key());
     (dir, recs)
 }
+
+/// Rewrite an MCAP file message by message, letting `edit` drop or change messages (one
+/// chunk per log time, as the writers do).
+pub fn rewrite_mcap(path: &Path, edit: impl Fn(&str, &[u8]) -> Option<Vec<u8>>) {
+    let bytes = std::fs::read(path).unwrap();
+    let out = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new().chunk_size(None).create(out).unwrap();
+    let mut last_time = None;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if last_time.is_some_and(|t| t != m.log_time) {
+            w.flush().unwrap();
+        }
+        last_time = Some(m.log_time);
+        if let Some(data) = edit(&m.channel.topic, &m.data) {
+            let msg = mcap::Message { channel: m.channel.clone(), sequence: m.sequence, log_time: m.log_time, publish_time: m.publish_time, data: data.into() };
+            w.write(&msg).unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+/// Change the JSON message(s) of one topic of an MCAP file.
+pub fn edit_json(path: &Path, topic: &str, edit: impl Fn(&mut serde_json::Value)) {
+    rewrite_mcap(path, |t, data| {
+        if t != topic {
+            return Some(data.to_vec());
+        }
+        let mut v: serde_json::Value = serde_json::from_slice(data).unwrap();
+        edit(&mut v);
+        Some(serde_json::to_vec(&v).unwrap())
+    });
+}
