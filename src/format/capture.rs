@@ -339,8 +339,7 @@ impl SceneCapture {
         let mut cube = CubeFaces::blank(size);
         let mut seen = [[false; 2]; 6];
         let t = lattice_time(node);
-        for m in self.file.summary.stream_chunk(&self.file.bytes, idx).map_err(|source| FormatError::Mcap { path: path.clone(), source })? {
-            let m = m.map_err(|source| FormatError::Mcap { path: path.clone(), source })?;
+        for m in self.file.chunk_messages(idx)? {
             if m.log_time != t {
                 continue;
             }

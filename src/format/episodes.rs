@@ -138,8 +138,7 @@ mod io {
             let episode_channel = file.require_topic(EPISODE)?;
             // Not preallocated from `episode_count`: the file's claim is checked against what it holds.
             let mut episodes = Vec::new();
-            for m in mcap::MessageStream::new(&file.bytes).map_err(|source| FormatError::Mcap { path: path.to_path_buf(), source })? {
-                let m = m.map_err(|source| FormatError::Mcap { path: path.to_path_buf(), source })?;
+            for m in file.all_messages()? {
                 if m.channel.id != episode_channel {
                     continue;
                 }

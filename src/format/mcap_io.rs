@@ -142,12 +142,57 @@ impl McapIn {
         self.topic_id(topic).ok_or_else(|| FormatError::MissingChannel { path: self.path.clone(), topic: topic.into() })
     }
 
+    /// The messages of one chunk, in file order. The chunk is decompressed here into a buffer
+    /// of exactly its declared size (bounded when the file was opened) and then read as an
+    /// uncompressed chunk: a record length inside damaged data can then claim no more than the
+    /// chunk holds, where the mcap crate's own chunk reader would reserve whatever it claims.
+    pub fn chunk_messages(&self, idx: &mcap::records::ChunkIndex) -> Result<Vec<mcap::Message<'static>>, FormatError> {
+        let path = &self.path;
+        let record = format!("chunk at byte {}", idx.chunk_start_offset);
+        // The index was matched to a chunk record of the file when it was opened.
+        let start = idx.chunk_start_offset as usize;
+        let body = &self.bytes[start + 9..start + idx.chunk_length as usize];
+        let (mut header, data) = match mcap::read::parse_record(OP_CHUNK, body).map_err(mcap_err(path))? {
+            mcap::records::Record::Chunk { header, data } => (header, data),
+            _ => return Err(FormatError::bad(path, record, "not a chunk")),
+        };
+        let size = header.uncompressed_size as usize;
+        let plain: Vec<u8> = match header.compression.as_str() {
+            "" => data.into_owned(),
+            "zstd" => zstd::bulk::decompress(&data, size).map_err(|e| FormatError::bad(path, &record, format!("zstd: {e}")))?,
+            other => return Err(FormatError::bad(path, record, format!("compression `{other}` is not supported (vln writes zstd)"))),
+        };
+        if plain.len() != size {
+            return Err(FormatError::bad(path, record, format!("decompresses to {} bytes, its header says {size}", plain.len())));
+        }
+        header.compression = String::new();
+        header.compressed_size = size as u64;
+        let mut out = Vec::new();
+        for r in mcap::read::ChunkReader::new(header, &plain).map_err(mcap_err(path))? {
+            if let mcap::records::Record::Message { header, data } = r.map_err(mcap_err(path))? {
+                let channel = self.summary.channels.get(&header.channel_id).cloned().ok_or_else(|| FormatError::bad(path, &record, format!("message on unknown channel {}", header.channel_id)))?;
+                out.push(mcap::Message { channel, sequence: header.sequence, log_time: header.log_time, publish_time: header.publish_time, data: std::borrow::Cow::Owned(data.into_owned()) });
+            }
+        }
+        Ok(out)
+    }
+
+    /// Every message of the file in order (chunk by chunk, as the summary indexes them).
+    pub fn all_messages(&self) -> Result<Vec<mcap::Message<'static>>, FormatError> {
+        let mut indexes: Vec<&mcap::records::ChunkIndex> = self.summary.chunk_indexes.iter().collect();
+        indexes.sort_by_key(|c| c.chunk_start_offset);
+        let mut out = Vec::new();
+        for idx in indexes {
+            out.extend(self.chunk_messages(idx)?);
+        }
+        Ok(out)
+    }
+
     /// Messages of the chunks whose time range contains `t`, as (topic, data) pairs.
     pub fn messages_at(&self, t: u64) -> Result<Vec<(String, Vec<u8>)>, FormatError> {
         let mut out = Vec::new();
         for idx in self.summary.chunk_indexes.iter().filter(|c| c.message_start_time <= t && t <= c.message_end_time) {
-            for m in self.summary.stream_chunk(&self.bytes, idx).map_err(mcap_err(&self.path))? {
-                let m = m.map_err(mcap_err(&self.path))?;
+            for m in self.chunk_messages(idx)? {
                 if m.log_time == t {
                     out.push((m.channel.topic.clone(), m.data.into_owned()));
                 }

@@ -3,6 +3,7 @@
 mod eval;
 mod etpnav;
 mod format;
+mod fuzz;
 mod support;
 mod metrics;
 mod models;
