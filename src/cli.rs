@@ -152,6 +152,12 @@ pub struct MetricsArgs {
     /// vlnce, vlnce-fastdtw, etpnav or r4r.
     #[arg(long, default_value = "vlnce")]
     pub convention: String,
+    /// VLN-CE's SUCCESS_DISTANCE (success threshold and nDTW normaliser), metres.
+    #[arg(long, default_value_t = vln::metrics::SUCCESS_DISTANCE)]
+    pub success_distance: f64,
+    /// SPL's d0: reset-distance (habitat-lab v0.1.7) or episode-info (v0.1.4).
+    #[arg(long, default_value = "reset-distance")]
+    pub spl_reference: String,
     /// Write the summary JSON here.
     #[arg(long)]
     pub out: Option<PathBuf>,

@@ -1,7 +1,7 @@
 use super::{ExitStatus, UsageError};
 use crate::cli::MetricsArgs;
 use vln::format::validate::default_scenes_dir;
-use vln::metrics::{Convention, Scoring};
+use vln::metrics::{Convention, Scoring, SplReference};
 use vln::report::{pct, Table, DASH};
 use vln::run::rescore::rescore;
 
@@ -20,7 +20,16 @@ fn listing(ids: &[String]) -> String {
 pub fn metrics(args: MetricsArgs) -> anyhow::Result<ExitStatus> {
     let convention: Convention = args.convention.parse().map_err(|e| UsageError(format!("--convention: {e}")))?;
     let scenes = args.scenes.clone().unwrap_or_else(|| default_scenes_dir(&args.episodes));
-    let r = rescore(&args.episodes, &scenes, &args.predictions, &Scoring::new(convention), 0, vln::metrics::aggregate::BOOTSTRAP_RESAMPLES)?;
+    let spl_reference = match args.spl_reference.as_str() {
+        "reset-distance" => SplReference::ResetDistance,
+        "episode-info" => SplReference::EpisodeInfo,
+        other => return Err(UsageError(format!("--spl-reference `{other}`: expected reset-distance or episode-info")).into()),
+    };
+    if !(args.success_distance.is_finite() && args.success_distance > 0.0) {
+        return Err(UsageError(format!("--success-distance {}: must be a positive distance in metres", args.success_distance)).into());
+    }
+    let scoring = Scoring { convention, success_distance: args.success_distance, spl_reference };
+    let r = rescore(&args.episodes, &scenes, &args.predictions, &scoring, 0, vln::metrics::aggregate::BOOTSTRAP_RESAMPLES)?;
     let mut t = Table::new(format!("{} ({} convention)", args.predictions.display(), convention), ["Split", "Episodes", "TL", "NE", "OSR", "SR", "SPL", "nDTW", "sDTW", "Collisions"]);
     for row in &r.rows {
         let s = &row.summary;
