@@ -6,6 +6,7 @@
 #
 #   bash scripts/setup.sh                      # everything the main run and the tests need
 #   VLN_REFERENCE_MODELS=1 bash scripts/setup.sh   # also the full-size models (~2 GB, benchmarks)
+#   bash scripts/setup.sh --torch              # also .venv-torch (checkpoint export and its test)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -38,3 +39,17 @@ if ! $VLN episodes verify episodes >/dev/null 2>&1; then
   $VLN synth --plan configs/synth.toml --out episodes --captures-only
 fi
 $VLN episodes verify episodes
+
+# Opt-in: .venv-torch for scripts/export_checkpoints.py and its check (scripts/check_exports.py,
+# tests/integration/torch_export.rs). The PyPI torch wheel brings CUDA libraries: ~5.5 GB.
+if [[ " $* " == *" --torch "* ]]; then
+  step "torch venv (.venv-torch)"
+  if [ ! -x .venv-torch/bin/python ]; then
+    python3 -m venv .venv-torch
+  fi
+  if ! cmp -s scripts/requirements-torch.txt .venv-torch/.requirements 2>/dev/null; then
+    .venv-torch/bin/pip install --quiet --disable-pip-version-check -r scripts/requirements-torch.txt
+    cp scripts/requirements-torch.txt .venv-torch/.requirements
+  fi
+  .venv-torch/bin/python -c 'import torch, transformers; print("torch", torch.__version__, "transformers", transformers.__version__)'
+fi
