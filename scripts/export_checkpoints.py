@@ -1,49 +1,173 @@
 #!/usr/bin/env python3
 """Export real checkpoints to vln's module contracts (docs/models.md), for researchers who have them.
 
-    python scripts/export_checkpoints.py clip      --out models/real [--open-clip ViT-B-32 --pretrained FILE | --hf DIR]
-    python scripts/export_checkpoints.py bert      --out models/real --hf DIR [--layers 9]
-    python scripts/export_checkpoints.py ddppo     --out models/real --vlnce CHECKOUT --ckpt gibson-2plus-resnet50.pth
-    python scripts/export_checkpoints.py etpnav    --out models/real --etpnav CHECKOUT --ckpt ckpt.iter*.pth [--wp-ckpt FILE]
+    PY=.venv-torch/bin/python    # bash scripts/setup.sh --torch
+    $PY scripts/export_checkpoints.py clip   --out models/real --hf DIR      # openai/clip-vit-base-patch32 folder
+    $PY scripts/export_checkpoints.py bert   --out models/real --hf DIR [--layers 9]   # bert-base-uncased folder
+    $PY scripts/export_checkpoints.py ddppo  --out models/real --ckpt data/ddppo-models/gibson-2plus-resnet50.pth
+    $PY scripts/export_checkpoints.py etpnav --out models/real --ckpt ckpt.iter*.pth --etpnav CHECKOUT \\
+            [--wp-ckpt data/wp_pred/check_cwp_bestdist_hfov90]
+    $PY scripts/export_checkpoints.py contracts        # the contract table this script checks against (JSON)
 
-Then `vln models check models/real` checks every file against its contract.
+Then `vln models check models/real` checks every file against its contract. Add --record to
+write `<model>.check.safetensors` beside each file: seeded inputs and PyTorch's outputs at two
+sizes of every symbolic axis (scripts/check_exports.py and the Rust test use them).
 
-Needs torch (and transformers / open_clip / a VLN-CE or ETPNav checkout for the parts that use
-them); the project itself does not install any of these. Export hazards handled here:
-  * in-place masked_fill_ on outputs (ETPNav's logits): the wrappers never call the in-place
-    head code; they take the pre-mask logits and mask out of place with torch.where;
-  * nn.MultiheadAttention: PyTorch's fused "fast path" (_native_multi_head_attention) does not
-    export; it is switched off (torch.backends.mha.set_fastpath_enabled(False)) before tracing;
-  * dynamic axes: every symbolic axis of the contract (N, B, L, T, K and the graph's N) is
-    declared in dynamic_axes, and the export is re-run at two different sizes in onnxruntime
-    against PyTorch (to 1e-4) so a size baked in by tracing shows up here, not in `vln`.
+Input layouts (state dict keys and shapes, loaded into this project's own module definitions
+in scripts/torch_layouts.py with a strict check: a missing, unexpected or mis-shaped key stops
+the export with the full list, nothing is loaded partially):
+  clip    transformers CLIPModel folder, ViT-B/32 config (vision 768 x 12, patch 32; text 512 x 12,
+          77 tokens; projection 512); its tokenizer.json is copied.
+  bert    transformers BERT folder (BertModel, BertForMaskedLM or BertForPreTraining keys;
+          `bert.` prefix, LayerNorm gamma/beta and the cls.* heads / pooler handled); the first
+          --layers layers are kept (ETPNav initialises its language encoder from 9).
+  ddppo   habitat-baselines' DD-PPO .pth as VLN-CE loads it (actor_critic.net.visual_encoder.*:
+          ResNet-50, base 32, GroupNorm 16, compression to 128 x 4 x 4); also an ETPNav
+          checkpoint (net.depth_encoder.visual_encoder.*).
+  etpnav  ETPNav's ckpt.iter*.pth ({"state_dict": net[.module].vln_bert.* ...}) with the
+          checkout's bert_config/bert-base-uncased (config.json, vocab.txt; --task rxr:
+          xlm-roberta-base), and optionally the waypoint predictor (["predictor"]["state_dict"]).
+          Writes text_encoder, panorama_encoder, planner (and waypoint_predictor).
+
+Where the contract deliberately differs from the original (also in docs/models.md):
+  * planner = ETPNav's global branch only (GlocalTextPathNavCMT.forward_navigation, which is the
+    whole navigation model ETPNav trains in VLN-CE); step ids above 99 are clamped to the 100
+    step embeddings (ETPNav's episodes never get there); masked out of place (below).
+  * panorama_encoder: the contract's nav types are 0 pad / 1 candidate / 2 other; ETPNav's
+    embedding has two rows (1 candidate, 0 everything else), so 2 and 0 both map to row 0.
+  * waypoint_predictor: the logits before TRM_net's final roll by 5 rows (vln's pipeline rolls).
+  * dims are fixed by the contracts: 768 hidden (text, panorama, planner), 512 CLIP, 128 depth.
+
+Export hazards handled here:
+  * exporter: torch.onnx.export(..., dynamo=False, opset_version=18) (the TorchScript exporter;
+    torch 2.15's default dynamo exporter needs onnxscript and names axes itself);
+  * in-place masked_fill_ on outputs (ETPNav's logits): the planner wrapper masks out of place
+    with torch.where, and the check compares it with the in-place original;
+  * nn.MultiheadAttention traces with the batch and sequence sizes baked into its reshapes (and
+    its fused fast path does not export): the panorama encoder computes attention itself from
+    nn.MultiheadAttention's parameters (in_proj_weight/bias, out_proj); the fast path is off;
+  * SDPA attention in transformers traces masks with baked-in sizes: eager attention is used;
+  * dynamic axes: every symbolic axis of the contract is declared, and the file is run in
+    onnxruntime at two sizes of every symbol against PyTorch (max abs difference <= 1e-4), so
+    a size baked in by tracing is caught here, not in `vln`. The reference is the PyTorch module
+    run in float64: PyTorch's own float32 run of a 50-layer GroupNorm ResNet is itself ~1e-4 off
+    the exact result, as far as onnxruntime's float32 run is (both differences are reported);
+  * training checkpoints pickle habitat/yacs config objects: weights_only loading refuses
+    them, so they are unpickled with stand-ins for classes that are not installed;
+  * a file is written as OUT/<model>.onnx.partial, checked against the contract (names,
+    dtypes, ranks, fixed sizes, symbolic axes dynamic and named) and against PyTorch, and only
+    then renamed: a refused export leaves nothing behind.
 Each file gets the vln.* metadata and, for text models, the checkpoint's own tokenizer.json.
 
-What was checked: this script could not be run on the build machine (no torch wheel without
-CUDA libraries is reachable there, and no checkpoints); see docs/models.md.
+What was checked (scripts/check_exports.py, tests/integration/torch_export.rs): every layout
+above, with random-init weights in the published file layouts (scripts/make_fake_checkpoints.py),
+exported with torch 2.15.0 / transformers 5.27.1 and run through vln (`Model::load` +
+`Model::run`) against PyTorch; docs/models.md lists the measured differences. No released
+weights were available, so no trained checkpoint has been run through this script.
 """
 import argparse
-import importlib
+import copy
 import json
+import os
+import shutil
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+try:
+    import onnx
+    import onnxruntime as ort
+    import torch
+    from torch import nn
+    import torch_layouts as T
+except ImportError as e:  # pragma: no cover - a clear message instead of a traceback
+    sys.exit(f"export_checkpoints: {e.name} is missing: run `bash scripts/setup.sh --torch` and use .venv-torch/bin/python")
+
+TOL = 1e-4
 CLIP_CTX = 77
 
+# The contracts this script exports to: a copy of src/models/contract.rs for these seven
+# (tests/integration/torch_export.rs checks that the two agree).
+CONTRACTS = {
+    "clip_image": ([("rgb", "f32", ["N", 3, 224, 224])], [("image_features", "f32", ["N", 512])]),
+    "clip_text": ([("input_ids", "i64", ["N", 77])], [("text_features", "f32", ["N", 512])]),
+    "depth_encoder": ([("depth", "f32", ["N", 256, 256, 1])], [("depth_features", "f32", ["N", 128, 4, 4])]),
+    "text_encoder": ([("input_ids", "i64", ["B", "T"]), ("attention_mask", "i64", ["B", "T"])],
+                     [("text_embeds", "f32", ["B", "T", 768])]),
+    "waypoint_predictor": ([("depth_features", "f32", ["B", 12, 128, 4, 4])], [("logits", "f32", ["B", 120, 12])]),
+    "panorama_encoder": ([("rgb", "f32", ["B", "L", 512]), ("depth", "f32", ["B", "L", 128]),
+                          ("angle", "f32", ["B", "L", 4]), ("nav_types", "i64", ["B", "L"]), ("lengths", "i64", ["B"])],
+                         [("pano_embeds", "f32", ["B", "L", 768])]),
+    "planner": ([("txt_embeds", "f32", ["B", "T", 768]), ("txt_masks", "i64", ["B", "T"]),
+                 ("gmap_step_ids", "i64", ["B", "N"]), ("gmap_img_embeds", "f32", ["B", "N", 768]),
+                 ("gmap_pos_fts", "f32", ["B", "N", 7]), ("gmap_masks", "i64", ["B", "N"]),
+                 ("gmap_visited_masks", "i64", ["B", "N"]), ("gmap_pair_dists", "f32", ["B", "N", "N"])],
+                [("logits", "f32", ["B", "N"])]),
+}
+ONNX_DTYPES = {"f32": onnx.TensorProto.FLOAT, "i64": onnx.TensorProto.INT64}
+# two sizes of every symbol (G: the planner's N, graph nodes); the first is also the tracing size
+SIZES = [{"N": 2, "B": 2, "T": 9, "L": 7, "G": 5}, {"N": 3, "B": 3, "T": 14, "L": 12, "G": 9}]
 
-def need(mod, hint):
-    try:
-        return importlib.import_module(mod)
-    except ImportError:
-        sys.exit(f"export_checkpoints: `{mod}` is needed for this export ({hint})")
+
+class ExportRefused(Exception):
+    """An ONNX file that does not conform to its contract or does not compute what PyTorch does."""
 
 
-torch = need("torch", "pip install torch")
-nn = torch.nn
-onnx = need("onnx", "pip install onnx")
-ort = need("onnxruntime", "pip install onnxruntime")
+def fail(msg):
+    sys.exit(f"export_checkpoints: {msg}")
+
+
+# -------------------------------------------------------------------------------------------
+# Contract check of an ONNX file (before it is renamed into place)
+# -------------------------------------------------------------------------------------------
+def contract_problems(model, contract):
+    ins, outs = CONTRACTS[contract]
+    problems = []
+
+    def dims_of(vi):
+        return [d.dim_param if d.HasField("dim_param") else (d.dim_value if d.HasField("dim_value") else None)
+                for d in vi.type.tensor_type.shape.dim]
+
+    inits = {i.name for i in model.graph.initializer}
+    graph_ins = {v.name: v for v in model.graph.input if v.name not in inits}
+    graph_outs = {v.name: v for v in model.graph.output}
+    for kind, specs, have in (("input", ins, graph_ins), ("output", outs, graph_outs)):
+        for name, dtype, dims in specs:
+            v = have.get(name)
+            if v is None:
+                problems.append(f"{kind} `{name}` missing (the file has {', '.join(have) or 'none'})")
+                continue
+            et = v.type.tensor_type.elem_type
+            if et != ONNX_DTYPES[dtype]:
+                problems.append(f"{kind} `{name}`: dtype {onnx.TensorProto.DataType.Name(et)}, contract {dtype}")
+            got = dims_of(v)
+            if len(got) != len(dims):
+                problems.append(f"{kind} `{name}`: rank {len(got)} {got}, contract {dims}")
+                continue
+            for ax, (want, g) in enumerate(zip(dims, got)):
+                if isinstance(want, int) and g != want:
+                    problems.append(f"{kind} `{name}` axis {ax}: {g!r}, contract fixes {want}")
+                elif isinstance(want, str) and g != want:
+                    what = f"fixed {g}" if isinstance(g, int) else repr(g)
+                    problems.append(f"{kind} `{name}` axis {ax}: {what}, contract has the dynamic axis {want}")
+        extra = [n for n in have if n not in {s[0] for s in specs}]
+        problems += [f"{kind} `{n}` is not in the contract" for n in extra]
+    return problems
+
+
+# -------------------------------------------------------------------------------------------
+def quiet_tracing():
+    """The legacy exporter's deprecation notice and the tracer's warnings about Python values
+    (sizes it treats as constants) are expected: the two-size check below is what decides."""
+    warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.onnx")
+    warnings.filterwarnings("ignore", message=r".*legacy TorchScript-based ONNX export.*")
+    warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+    warnings.filterwarnings("ignore", category=UserWarning, module=r"torch\.onnx")
 
 
 def no_fastpath():
@@ -51,75 +175,209 @@ def no_fastpath():
         torch.backends.mha.set_fastpath_enabled(False)
 
 
-def export(module, args, names_in, names_out, dynamic, path, contract, variant, make_inputs, meta=None):
-    """torch.onnx.export + metadata + an onnxruntime-vs-torch check at two sizes."""
+def as_tuple(x):
+    if torch.is_tensor(x):
+        return (x,)
+    return tuple(x)
+
+
+def max_abs_diff(ref, got):
+    """Largest |ref - got| over finite entries; inf if the non-finite entries differ."""
+    fin = np.isfinite(ref)
+    if ref.shape != got.shape or not np.array_equal(fin, np.isfinite(got)) or \
+            not np.array_equal(ref[~fin], got[~fin]):
+        return float("inf")
+    return float(np.max(np.abs(ref[fin].astype(np.float64) - got[fin]), initial=0.0))
+
+
+def export(module, contract, path, make_inputs, variant="", meta=None, reference=None, record=False, sizes=None):
+    """Export `module` to `path` under `contract`: trace at the first size, check the file
+    against the contract, run it in onnxruntime at every size against PyTorch (and, where
+    given, `reference`: the original computation the wrapper stands for), then rename."""
+    ins, outs = CONTRACTS[contract]
+    names_in, names_out = [s[0] for s in ins], [s[0] for s in outs]
+    dynamic = {n: {ax: d for ax, d in enumerate(dims) if isinstance(d, str)} for n, _, dims in ins + outs}
+    dynamic = {n: d for n, d in dynamic.items() if d}
+    sizes = sizes or SIZES
+    path = Path(path)
+    tmp = path.with_name(path.name + ".partial")
     no_fastpath()
+    quiet_tracing()
     module.eval()
-    with torch.no_grad():
-        torch.onnx.export(module, args, str(path), input_names=names_in, output_names=names_out,
-                          dynamic_axes=dynamic, opset_version=18, do_constant_folding=True, dynamo=False)
-    m = onnx.load(str(path))
-    params = sum(int(np.prod(t.dims)) for t in m.graph.initializer)
-    for k, v in {"vln.contract": contract, "vln.size": "checkpoint", "vln.variant": variant or "default",
-                 "vln.parameters": str(params), **(meta or {})}.items():
-        p = m.metadata_props.add()
-        p.key, p.value = k, str(v)
-    onnx.save(m, str(path))
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    for size in (2, 3):
-        ins = make_inputs(size)
+    cases = [make_inputs(s) for s in sizes]
+    try:
         with torch.no_grad():
-            ref = module(*ins)
-        ref = ref if isinstance(ref, (tuple, list)) else (ref,)
-        got = sess.run(names_out, {n: t.numpy() for n, t in zip(names_in, ins)})
-        for n, r, g in zip(names_out, ref, got):
-            r = r.numpy()
-            fin = np.isfinite(r)
-            if r.shape != g.shape or not np.array_equal(fin, np.isfinite(g)) or \
-                    np.max(np.abs(r[fin] - g[fin]) / np.maximum(1, np.abs(r[fin])), initial=0) > 1e-4:
-                sys.exit(f"export_checkpoints: {path.name} output {n} differs from PyTorch at size {size}")
-    print(f"export_checkpoints: {path} ({params:,} parameters) matches PyTorch to 1e-4")
+            torch.onnx.export(module, cases[0], str(tmp), input_names=names_in, output_names=names_out,
+                              dynamic_axes=dynamic, opset_version=18, do_constant_folding=True, dynamo=False)
+        m = onnx.load(str(tmp))
+        params = sum(int(np.prod(t.dims)) for t in m.graph.initializer)
+        for k, v in {"vln.contract": contract, "vln.size": "checkpoint", "vln.variant": variant or "default",
+                     "vln.parameters": str(params), **(meta or {})}.items():
+            p = m.metadata_props.add()
+            p.key, p.value = k, str(v)
+        onnx.save(m, str(tmp))
+        problems = contract_problems(m, contract)
+        if problems:
+            raise ExportRefused(f"{path.name}: the export does not conform to the `{contract}` contract:\n  "
+                                + "\n  ".join(problems))
+        sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+        exact = copy.deepcopy(module).double().eval()
+        worst = {n: 0.0 for n in names_out}
+        worst32 = {n: 0.0 for n in names_out}
+        record_tensors = {}
+        for ci, (size, case) in enumerate(zip(sizes, cases)):
+            with torch.no_grad():
+                ref32 = [t.numpy() for t in as_tuple(module(*case))]
+                ref = [t.float().numpy() for t in as_tuple(exact(*[x.double() if x.is_floating_point() else x
+                                                                     for x in case]))]
+                if reference is not None:
+                    orig = [t.numpy() for t in as_tuple(reference(*case))]
+                    for n, r, o in zip(names_out, ref32, orig):
+                        d = max_abs_diff(o, r)
+                        if d > 1e-5:
+                            raise ExportRefused(f"{path.name}: the export wrapper differs from the original "
+                                                f"computation in `{n}` by {d:g} at size {size}")
+            try:
+                got = sess.run(names_out, {n: t.numpy() for n, t in zip(names_in, case)})
+            except Exception as e:  # noqa: BLE001 - e.g. a reshape to the tracing size
+                raise ExportRefused(f"{path.name}: onnxruntime cannot run the export at size {size}: {e}") from e
+            for n, r, r32, g in zip(names_out, ref, ref32, got):
+                d = max_abs_diff(r, g)
+                if not d <= TOL:
+                    raise ExportRefused(f"{path.name}: output `{n}` differs from PyTorch by {d:g} at size {size} "
+                                        f"(shapes {list(r.shape)} / {list(g.shape)}; more than {TOL:g})")
+                worst[n] = max(worst[n], d)
+                worst32[n] = max(worst32[n], max_abs_diff(r32, g))
+            if record:
+                for n, t in zip(names_in, case):
+                    record_tensors[f"case{ci}.in.{n}"] = t.detach().contiguous()
+                for n, r, r32 in zip(names_out, ref, ref32):
+                    record_tensors[f"case{ci}.out.{n}"] = torch.from_numpy(np.ascontiguousarray(r))
+                    record_tensors[f"case{ci}.torch32.{n}"] = torch.from_numpy(np.ascontiguousarray(r32))
+        del exact
+        if record:
+            from safetensors.torch import save_file
+            save_file(record_tensors, str(path.with_name(path.stem + ".check.safetensors")),
+                      metadata={"contract": contract, "cases": str(len(cases)),
+                                "sizes": json.dumps([symbol_sizes(contract, s) for s in sizes]),
+                                "python_max_abs_diff": json.dumps(worst),
+                                "python_max_abs_diff_vs_torch_float32": json.dumps(worst32)})
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    diffs = ", ".join(f"{n} {worst[n]:.2e} (PyTorch float32: {worst32[n]:.2e})" for n in names_out)
+    shown = "; ".join(", ".join(f"{k}={v}" for k, v in symbol_sizes(contract, s).items()) for s in sizes)
+    print(f"export_checkpoints: {path} ({params:,} parameters) matches PyTorch at sizes {shown}: "
+          f"max abs difference {diffs}", flush=True)
+    return {"vs_float64": worst, "vs_float32": worst32}
+
+
+def symbol_sizes(contract, size):
+    """The sizes of the contract's own symbols in one SIZES entry (the planner's N is G)."""
+    ins, outs = CONTRACTS[contract]
+    syms = sorted({d for _, _, dims in ins + outs for d in dims if isinstance(d, str)})
+    return {k: size["G" if (k == "N" and contract == "planner") else k] for k in syms}
+
+
+def gen(seed):
+    return torch.Generator().manual_seed(seed)
+
+
+def lengths_for(b, t, g):
+    """One full row, the others random lengths >= 2 (padding in every row but the first)."""
+    lens = torch.randint(2, t + 1, (b,), generator=g)
+    lens[0] = t
+    return lens
+
+
+def seq_mask(lens, t):
+    return (torch.arange(t)[None, :] < lens[:, None]).to(torch.int64)
 
 
 # -------------------------------------------------------------------------------------------
+# CLIP (transformers)
+# -------------------------------------------------------------------------------------------
 class ClipImage(nn.Module):
-    def __init__(self, encode):
+    def __init__(self, model):
         super().__init__()
-        self.encode = encode
+        self.model = model
 
     def forward(self, rgb):
-        return self.encode(rgb)
+        out = self.model.get_image_features(pixel_values=rgb)
+        return out if torch.is_tensor(out) else out.pooler_output
+
+
+class ClipText(nn.Module):
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, input_ids):
+        out = self.model.get_text_features(input_ids=input_ids)
+        return out if torch.is_tensor(out) else out.pooler_output
+
+
+HF_IGNORED = (lambda k: k.endswith("embeddings.position_ids"),)  # a buffer older files carry
+
+
+def hf_folder(a):
+    if not a.hf:
+        fail(f"{a.what}: --hf DIR (a transformers model folder) is required")
+    d = Path(a.hf)
+    if not (d / "config.json").is_file():
+        fail(f"{d}: no config.json (a transformers model folder is needed)")
+    return d
+
+
+def copy_tokenizer(src_dir, dst, build=None):
+    """The checkpoint's own tokenizer.json, else one built by `build()` (a transformers tokenizer)."""
+    src = Path(src_dir) / "tokenizer.json"
+    if src.is_file():
+        shutil.copyfile(src, dst)
+    elif build is not None:
+        build().backend_tokenizer.save(str(dst))
+    else:
+        fail(f"{src_dir}: no tokenizer.json")
+    return dst
 
 
 def export_clip(a, out):
-    if a.hf:
-        tr = need("transformers", "pip install transformers")
-        model = tr.CLIPModel.from_pretrained(a.hf).eval()
-        img = ClipImage(lambda x: model.get_image_features(pixel_values=x))
-        txt = ClipImage(lambda ids: model.get_text_features(input_ids=ids))
-        tok = tr.AutoTokenizer.from_pretrained(a.hf)
-        tok.backend_tokenizer.save(str(out / "clip_text.tokenizer.json"))
-    else:
-        oc = need("open_clip", "pip install open_clip_torch")
-        model, _, _ = oc.create_model_and_transforms(a.open_clip, pretrained=a.pretrained)
-        model.eval()
-        img = ClipImage(model.encode_image)
-        txt = ClipImage(model.encode_text)
-        print("export_checkpoints: open_clip has no tokenizer.json; copy CLIP's (tokenizers format) to "
-              f"{out / 'clip_text.tokenizer.json'}")
-    export(img, (torch.randn(2, 3, 224, 224),), ["rgb"], ["image_features"],
-           {"rgb": {0: "N"}, "image_features": {0: "N"}}, out / "clip_image.onnx", "clip_image", "",
-           lambda n: (torch.randn(n, 3, 224, 224),))
+    import transformers as tr
+    d = hf_folder(a)
+    cfg = T.eager(tr.CLIPConfig.from_pretrained(str(d)))
+    v, t = cfg.vision_config, cfg.text_config
+    if (v.image_size, v.patch_size, cfg.projection_dim) != (224, 32, 512) or t.max_position_embeddings != CLIP_CTX:
+        fail(f"{d}: a CLIP with image {v.image_size}, patch {v.patch_size}, projection {cfg.projection_dim}, "
+             f"context {t.max_position_embeddings}; the contracts need ViT-B/32 (224, 32, 512, 77)")
+    model = tr.CLIPModel(cfg).eval()
+    state, src = T.read_safetensors_or_bin(d)
+    T.load_strict(model, state, src, "transformers CLIPModel", HF_IGNORED)
+    tok = copy_tokenizer(d, out / "clip_text.tokenizer.json", lambda: tr.AutoTokenizer.from_pretrained(str(d)))
+    vocab = t.vocab_size
+    res = {}
 
-    def ids(n):
-        x = torch.randint(1, 4000, (n, CLIP_CTX))
-        x[:, 5] = 49407  # end token (highest id) as CLIP's tokenizer places it
-        x[:, 6:] = 0
+    def images(s):
+        return (torch.randn(s["N"], 3, 224, 224, generator=gen(10 + s["N"])),)
+    res["clip_image"] = export(ClipImage(model), "clip_image", out / "clip_image.onnx", images, record=a.record,
+                               meta={"vln.source": str(d)})
+
+    def ids(s):
+        n, g = s["N"], gen(20 + s["N"])
+        x = torch.zeros(n, CLIP_CTX, dtype=torch.int64)
+        for i in range(n):
+            ln = int(torch.randint(3, 30, (1,), generator=g)) + 10 * i
+            x[i, 0] = vocab - 2  # <|startoftext|>
+            x[i, 1:ln] = torch.randint(1, vocab - 2, (ln - 1,), generator=g)
+            x[i, ln] = vocab - 1  # <|endoftext|>: the highest id, found with ArgMax
         return (x,)
-    export(txt, ids(2), ["input_ids"], ["text_features"],
-           {"input_ids": {0: "N"}, "text_features": {0: "N"}}, out / "clip_text.onnx", "clip_text", "", ids)
+    res["clip_text"] = export(ClipText(model), "clip_text", out / "clip_text.onnx", ids, record=a.record,
+                              meta={"vln.source": str(d), "vln.tokenizer": "clip", "vln.pad_id": 0})
+    return res, {"clip_text": tok}
 
 
+# -------------------------------------------------------------------------------------------
+# BERT (transformers)
 # -------------------------------------------------------------------------------------------
 class Bert(nn.Module):
     def __init__(self, bert):
@@ -130,90 +388,84 @@ class Bert(nn.Module):
         return self.bert(input_ids=input_ids, attention_mask=attention_mask).last_hidden_state
 
 
-def text_inputs(vocab):
-    def make(n):
-        ids = torch.randint(5, vocab, (n, 7 + n))
-        mask = torch.ones_like(ids)
-        mask[1:, -2:] = 0
+def text_inputs(vocab, cls_id, sep_id, pad_id, seed):
+    def make(s):
+        b, t = s["B"], s["T"]
+        g = gen(seed + 100 * b + t)
+        lens = lengths_for(b, t, g)
+        ids = torch.randint(5, vocab, (b, t), generator=g)
+        ids[:, 0] = cls_id
+        ids[torch.arange(b), lens - 1] = sep_id
+        mask = seq_mask(lens, t)
+        ids = torch.where(mask.bool(), ids, torch.full_like(ids, pad_id))
         return ids, mask
     return make
 
 
+def bert_state(state):
+    """BertModel keys from a BertModel / BertForMaskedLM / BertForPreTraining file."""
+    state = T.legacy_layernorm_names(state)
+    if any(k.startswith("bert.") for k in state):
+        state = {(k[5:] if k.startswith("bert.") else k): v for k, v in state.items()}
+    return state
+
+
 def export_bert(a, out):
-    tr = need("transformers", "pip install transformers")
-    bert = tr.BertModel.from_pretrained(a.hf, add_pooling_layer=False).eval()
-    if a.layers:
-        bert.encoder.layer = bert.encoder.layer[: a.layers]  # ETPNav: first 9 layers
-    bert.config._attn_implementation = "eager"  # SDPA's masks trace with baked-in sizes
-    tok = tr.AutoTokenizer.from_pretrained(a.hf)
-    tok.backend_tokenizer.save(str(out / "text_encoder.tokenizer.json"))
-    make = text_inputs(bert.config.vocab_size)
-    export(Bert(bert), make(2), ["input_ids", "attention_mask"], ["text_embeds"],
-           {"input_ids": {0: "B", 1: "T"}, "attention_mask": {0: "B", 1: "T"}, "text_embeds": {0: "B", 1: "T"}},
-           out / "text_encoder.onnx", "text_encoder", "r2r", make)
+    import transformers as tr
+    d = hf_folder(a)
+    cfg = T.eager(tr.BertConfig.from_pretrained(str(d)))
+    if cfg.hidden_size != 768:
+        fail(f"{d}: hidden size {cfg.hidden_size}; the text_encoder contract fixes 768")
+    bert = tr.BertModel(cfg, add_pooling_layer=False).eval()
+    state, src = T.read_safetensors_or_bin(d)
+    n_all = cfg.num_hidden_layers
+    keep = a.layers or n_all
+    if not 1 <= keep <= n_all:
+        fail(f"--layers {keep}: the checkpoint has {n_all} layers")
+    # the full layout is checked; the pooler, the pre-training heads and the layers beyond
+    # --layers are part of the file but not of the text encoder
+    ignored = HF_IGNORED + (lambda k: k.startswith("cls.") or k.startswith("pooler."),)
+    T.load_strict(bert, bert_state(state), src, "transformers BertModel", ignored)
+    bert.encoder.layer = bert.encoder.layer[:keep]
+    bert.config.num_hidden_layers = keep
+    tok = copy_tokenizer(d, out / "text_encoder.tokenizer.json", lambda: tr.AutoTokenizer.from_pretrained(str(d)))
+    tj = json.loads(Path(tok).read_text(encoding="utf-8"))["model"]["vocab"]
+    make = text_inputs(cfg.vocab_size, tj.get("[CLS]", 101), tj.get("[SEP]", 102), tj.get("[PAD]", 0), 30)
+    res = {"text_encoder": export(Bert(bert), "text_encoder", out / "text_encoder.onnx", make, variant="r2r",
+                                  record=a.record, meta={"vln.source": str(d), "vln.tokenizer": "bert",
+                                                         "vln.pad_id": tj.get("[PAD]", 0), "vln.layers": keep})}
+    return res, {"text_encoder": tok}
 
 
 # -------------------------------------------------------------------------------------------
-class DepthEncoder(nn.Module):
-    def __init__(self, enc):
-        super().__init__()
-        self.enc = enc
-
-    def forward(self, depth):
-        return self.enc({"depth": depth})
-
-
-def checkout_on_path(p):
-    p = Path(p).resolve()
-    if not p.is_dir():
-        sys.exit(f"export_checkpoints: no checkout at {p}")
-    sys.path.insert(0, str(p))
+# DD-PPO depth encoder
+# -------------------------------------------------------------------------------------------
+def checkpoint_state(ckpt, path):
+    if isinstance(ckpt, dict) and isinstance(ckpt.get("state_dict"), dict):
+        return ckpt["state_dict"]
+    if isinstance(ckpt, dict) and all(torch.is_tensor(v) for v in ckpt.values()):
+        return ckpt
+    fail(f"{path}: no state_dict in the checkpoint (top-level keys: {list(ckpt)[:10] if isinstance(ckpt, dict) else type(ckpt)})")
 
 
 def export_ddppo(a, out):
-    checkout_on_path(a.vlnce)
-    gym = need("gym", "the VLN-CE / ETPNav environment")
-    enc_mod = importlib.import_module(a.depth_module)
-    space = gym.spaces.Dict({"depth": gym.spaces.Box(low=0.0, high=1.0, shape=(256, 256, 1), dtype=np.float32)})
-    # VLN-CE's VlnResnetDepthEncoder: DD-PPO ResNet-50, spatial 128 x 4 x 4 output
-    enc = enc_mod.VlnResnetDepthEncoder(space, output_size=256, checkpoint=a.ckpt, backbone="resnet50",
-                                        spatial_output=True).eval()
-    model = DepthEncoder(lambda obs: enc.visual_encoder(obs))
-    export(model, (torch.rand(2, 256, 256, 1),), ["depth"], ["depth_features"],
-           {"depth": {0: "N"}, "depth_features": {0: "N"}}, out / "depth_encoder.onnx", "depth_encoder", "",
-           lambda n: (torch.rand(n, 256, 256, 1),))
+    if not a.ckpt:
+        fail("ddppo: --ckpt FILE (gibson-2plus-resnet50.pth or an ETPNav checkpoint) is required")
+    state = checkpoint_state(T.torch_load(a.ckpt), a.ckpt)
+    prefix = a.prefix or T.find_prefix(state, T.DDPPO_PREFIXES, a.ckpt, "DD-PPO depth encoder")
+    enc = T.load_strict(T.DdppoDepthEncoder(), T.sub_state(state, prefix), f"{a.ckpt} (keys under {prefix!r})",
+                        "DD-PPO ResNet-50 ResNetEncoder").eval()
+
+    def depth(s):
+        return (torch.rand(s["N"], 256, 256, 1, generator=gen(40 + s["N"])),)
+    return {"depth_encoder": export(enc, "depth_encoder", out / "depth_encoder.onnx", depth, record=a.record,
+                                    meta={"vln.source": str(a.ckpt), "vln.state_prefix": prefix})}, {}
 
 
 # -------------------------------------------------------------------------------------------
-class Waypoint(nn.Module):
-    def __init__(self, net):
-        super().__init__()
-        self.net = net
-
-    def forward(self, depth_features):
-        b = depth_features.shape[0]
-        logits = self.net(None, depth_features.reshape(-1, 128, 4, 4))  # (B, 12*10, 12) in ETPNav
-        return logits.reshape(b, 120, 12)
-
-
-class Planner(nn.Module):
-    """ETPNav's global branch, masked out of place (its own code uses masked_fill_)."""
-
-    def __init__(self, vln_bert):
-        super().__init__()
-        self.m = vln_bert
-
-    def forward(self, txt_embeds, txt_masks, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks,
-                gmap_visited_masks, gmap_pair_dists):
-        g = self.m.global_encoder if hasattr(self.m, "global_encoder") else self.m.global_sap
-        emb = g(txt_embeds, txt_masks.bool(), gmap_img_embeds, gmap_step_ids, gmap_pos_fts, gmap_masks.bool(),
-                graph_sprels=gmap_pair_dists)
-        logits = self.m.global_sap_head(emb).squeeze(2)
-        bad = gmap_visited_masks.bool() | ~gmap_masks.bool()
-        return torch.where(bad, torch.full_like(logits, float("-inf")), logits)
-
-
-class TextEnc(nn.Module):
+# ETPNav
+# -------------------------------------------------------------------------------------------
+class EtpText(nn.Module):
     def __init__(self, m):
         super().__init__()
         self.m = m
@@ -222,89 +474,172 @@ class TextEnc(nn.Module):
         return self.m.forward_text(input_ids, attention_mask)
 
 
-class Pano(nn.Module):
+class EtpPano(nn.Module):
     def __init__(self, m):
         super().__init__()
         self.m = m
 
     def forward(self, rgb, depth, angle, nav_types, lengths):
-        return self.m.forward_panorama_per_step(rgb, depth, angle, nav_types, lengths)
+        # contract 1 candidate -> ETPNav 1; 2 other and 0 padding -> ETPNav 0
+        return self.m.forward_panorama(rgb, depth, angle, (nav_types == 1).to(torch.int64), lengths)
 
 
-def planner_inputs(n_nodes):
-    def make(b):
-        n = n_nodes + b
-        vis = torch.zeros(b, n, dtype=torch.int64)
-        vis[:, 1::2] = 1
-        return (torch.randn(b, 12, 768), torch.ones(b, 12, dtype=torch.int64), torch.arange(n).repeat(b, 1),
-                torch.randn(b, n, 768), torch.randn(b, n, 7), torch.ones(b, n, dtype=torch.int64), vis,
-                torch.rand(b, n, n))
+class EtpPlanner(nn.Module):
+    """ETPNav's global branch, masked out of place (its own code uses masked_fill_)."""
+
+    def __init__(self, m):
+        super().__init__()
+        self.m = m
+
+    def logits(self, txt_embeds, txt_masks, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks, gmap_pair_dists):
+        steps = torch.clamp(gmap_step_ids, max=self.m.config.max_action_steps - 1)
+        return self.m.forward_global_logits(txt_embeds, txt_masks, steps, gmap_img_embeds, gmap_pos_fts,
+                                            gmap_masks, gmap_pair_dists)
+
+    def forward(self, txt_embeds, txt_masks, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks,
+                gmap_visited_masks, gmap_pair_dists):
+        lg = self.logits(txt_embeds, txt_masks, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks, gmap_pair_dists)
+        bad = gmap_visited_masks.bool() | ~gmap_masks.bool()
+        return torch.where(bad, torch.full_like(lg, float("-inf")), lg)
+
+    def original(self, txt_embeds, txt_masks, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks,
+                 gmap_visited_masks, gmap_pair_dists):
+        """ETPNav's forward_navigation masking, in place (eager only; the reference of the check)."""
+        lg = self.logits(txt_embeds, txt_masks, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks, gmap_pair_dists)
+        lg.masked_fill_(gmap_visited_masks.bool(), -float("inf"))
+        lg.masked_fill_(gmap_masks.bool().logical_not(), -float("inf"))
+        return lg
+
+
+def pano_inputs(seed):
+    def make(s):
+        b, L = s["B"], s["L"]
+        g = gen(seed + 100 * b + L)
+        lens = lengths_for(b, L, g)
+        valid = seq_mask(lens, L)
+        nav = torch.where(torch.rand(b, L, generator=g) < 0.4, 1, 2) * valid
+        heading = torch.rand(b, L, generator=g) * 2 * np.pi
+        angle = torch.stack([heading.sin(), heading.cos(), torch.zeros_like(heading), torch.ones_like(heading)], -1)
+        return (torch.randn(b, L, 512, generator=g), torch.rand(b, L, 128, generator=g), angle,
+                nav.to(torch.int64), lens.to(torch.int64))
     return make
 
 
+def planner_inputs(seed):
+    def make(s):
+        b, t = s["B"], s["T"]
+        n = s["G"]
+        g = gen(seed + 100 * b + n)
+        tmask = seq_mask(lengths_for(b, t, g), t)
+        nmask = seq_mask(lengths_for(b, n, g), n)
+        steps = torch.randint(0, 12, (b, n), generator=g)
+        steps[0, -1] = 150  # beyond ETPNav's 100 step embeddings: clamped
+        visited = (torch.rand(b, n, generator=g) < 0.4).to(torch.int64)
+        visited[:, 0] = 0  # the stop node
+        dists = torch.rand(b, n, n, generator=g)
+        dists = (dists + dists.transpose(1, 2)) / 2 * (1 - torch.eye(n))
+        return (torch.randn(b, t, 768, generator=g), tmask, steps * nmask, torch.randn(b, n, 768, generator=g),
+                torch.randn(b, n, 7, generator=g), nmask, visited * nmask, dists)
+    return make
+
+
+def etpnav_bert_dir(a):
+    if not a.etpnav:
+        fail("etpnav: --etpnav CHECKOUT (the ETPNav checkout, for bert_config/) is required")
+    sub = "xlm-roberta-base" if a.task == "rxr" else "bert-base-uncased"
+    d = Path(a.etpnav)
+    for cand in (d / "bert_config" / sub, d):
+        if (cand / "config.json").is_file():
+            return cand
+    fail(f"{d}: no bert_config/{sub}/config.json (ETPNav builds its transformer from that config)")
+
+
 def export_etpnav(a, out):
-    checkout_on_path(a.etpnav)
-    ckpt = torch.load(a.ckpt, map_location="cpu")
-    state = ckpt.get("state_dict", ckpt)
-    vil = importlib.import_module(a.vilmodel)
-    cfg = vil.BertConfig.from_json_file(a.bert_config) if a.bert_config else ckpt["config"].MODEL
-    net = getattr(vil, a.model_class)(cfg).eval()
-    prefix = a.state_prefix
-    missing = net.load_state_dict({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}, strict=False)
-    print(f"export_checkpoints: ETPNav weights loaded ({len(missing.missing_keys)} missing keys)")
-    make = text_inputs(cfg.vocab_size)
-    export(TextEnc(net), make(2), ["input_ids", "attention_mask"], ["text_embeds"],
-           {"input_ids": {0: "B", 1: "T"}, "attention_mask": {0: "B", 1: "T"}, "text_embeds": {0: "B", 1: "T"}},
-           out / "text_encoder.onnx", "text_encoder", "r2r", make)
-
-    def pano(b):
-        L = 10 + b
-        return (torch.randn(b, L, 512), torch.randn(b, L, 128), torch.randn(b, L, 4),
-                torch.randint(0, 3, (b, L)), torch.full((b,), L, dtype=torch.int64))
-    export(Pano(net), pano(2), ["rgb", "depth", "angle", "nav_types", "lengths"], ["pano_embeds"],
-           {"rgb": {0: "B", 1: "L"}, "depth": {0: "B", 1: "L"}, "angle": {0: "B", 1: "L"},
-            "nav_types": {0: "B", 1: "L"}, "lengths": {0: "B"}, "pano_embeds": {0: "B", 1: "L"}},
-           out / "panorama_encoder.onnx", "panorama_encoder", "", pano)
-    names = ["txt_embeds", "txt_masks", "gmap_step_ids", "gmap_img_embeds", "gmap_pos_fts", "gmap_masks",
-             "gmap_visited_masks", "gmap_pair_dists"]
-    dyn = {n: {0: "B", 1: "T"} if n.startswith("txt") else {0: "B", 1: "N"} for n in names}
-    dyn["gmap_pair_dists"] = {0: "B", 1: "N", 2: "N"}
-    dyn["logits"] = {0: "B", 1: "N"}
-    mk = planner_inputs(5)
-    export(Planner(net), mk(2), names, ["logits"], dyn, out / "planner.onnx", "planner", "", mk)
+    import transformers as tr
+    res, toks = {}, {}
+    cfg_dir = etpnav_bert_dir(a)
+    bert_json = json.loads((cfg_dir / "config.json").read_text())
+    cfg = T.EtpConfig(bert_json, a.num_l_layers, a.num_pano_layers, a.num_x_layers, rxr=a.task == "rxr")
+    if cfg.hidden_size != 768:
+        fail(f"{cfg_dir}: hidden size {cfg.hidden_size}; the contracts fix 768")
+    if a.ckpt:
+        state = checkpoint_state(T.torch_load(a.ckpt), a.ckpt)
+        prefix = a.prefix or T.find_prefix(state, T.ETP_PREFIXES, a.ckpt, "ETPNav vln_bert")
+        net = T.load_strict(T.EtpVlnBert(cfg), T.sub_state(state, prefix), f"{a.ckpt} (keys under {prefix!r})",
+                            "ETPNav GlocalTextPathNavCMT (global branch)").eval()
+        stem = "text_encoder_rxr" if a.task == "rxr" else "text_encoder"
+        tok_path = out / f"{stem}.tokenizer.json"
+        if (cfg_dir / "tokenizer.json").is_file():
+            shutil.copyfile(cfg_dir / "tokenizer.json", tok_path)
+        else:
+            tr.BertTokenizer.from_pretrained(str(cfg_dir)).backend_tokenizer.save(str(tok_path))
+        toks[stem] = tok_path
+        tv = json.loads(tok_path.read_text(encoding="utf-8"))["model"]["vocab"]
+        tv = tv if isinstance(tv, dict) else {p[0]: i for i, p in enumerate(tv)}
+        if a.task == "rxr":
+            cls_id, sep_id, pad_id = tv.get("<s>", 0), tv.get("</s>", 2), tv.get("<pad>", 1)
+        else:
+            cls_id, sep_id, pad_id = tv.get("[CLS]", 101), tv.get("[SEP]", 102), tv.get("[PAD]", 0)
+        if len(tv) > cfg.vocab_size:
+            fail(f"{tok_path}: {len(tv)} tokens, the checkpoint's embedding has {cfg.vocab_size} rows")
+        meta = {"vln.source": str(a.ckpt), "vln.state_prefix": prefix}
+        res["text_encoder"] = export(EtpText(net), "text_encoder", out / f"{stem}.onnx",
+                                     text_inputs(cfg.vocab_size, cls_id, sep_id, pad_id, 50), variant=a.task,
+                                     record=a.record, meta={**meta, "vln.tokenizer": "xlmr" if a.task == "rxr" else "bert",
+                                                            "vln.pad_id": pad_id})
+        res["panorama_encoder"] = export(EtpPano(net), "panorama_encoder", out / "panorama_encoder.onnx",
+                                         pano_inputs(60), record=a.record, meta=meta)
+        planner = EtpPlanner(net)
+        res["planner"] = export(planner, "planner", out / "planner.onnx", planner_inputs(70), record=a.record,
+                                meta=meta, reference=planner.original)
     if a.wp_ckpt:
-        trm = importlib.import_module(a.wp_module)
-        wp = trm.BinaryDistPredictor_TRM(hidden_dim=768, n_classes=12, device="cpu")
-        wstate = torch.load(a.wp_ckpt, map_location="cpu")
-        wp.load_state_dict(wstate.get("predictor", {}).get("state_dict", wstate), strict=False)
-        export(Waypoint(wp.eval()), (torch.randn(2, 12, 128, 4, 4),), ["depth_features"], ["logits"],
-               {"depth_features": {0: "B"}, "logits": {0: "B"}}, out / "waypoint_predictor.onnx",
-               "waypoint_predictor", "", lambda b: (torch.randn(b, 12, 128, 4, 4),))
+        ck = T.torch_load(a.wp_ckpt)
+        if isinstance(ck, dict) and isinstance(ck.get("predictor"), dict) and "state_dict" in ck["predictor"]:
+            wstate = ck["predictor"]["state_dict"]
+        else:
+            wstate = checkpoint_state(ck, a.wp_ckpt)
+        if any(k.startswith("module.") for k in wstate):  # saved from DataParallel
+            wstate = T.sub_state(wstate, "module.")
+        wp = T.load_strict(T.TrmWaypointPredictor(), wstate, a.wp_ckpt, "ETPNav BinaryDistPredictor_TRM").eval()
+
+        def feats(s):
+            return (torch.relu(torch.randn(s["B"], 12, 128, 4, 4, generator=gen(80 + s["B"]))),)
+        res["waypoint_predictor"] = export(wp, "waypoint_predictor", out / "waypoint_predictor.onnx", feats,
+                                           record=a.record, meta={"vln.source": str(a.wp_ckpt)})
+    if not res:
+        fail("etpnav: give --ckpt and/or --wp-ckpt")
+    return res, toks
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["clip", "bert", "ddppo", "etpnav"])
+    ap.add_argument("what", choices=["clip", "bert", "ddppo", "etpnav", "contracts"])
     ap.add_argument("--out", default="models/real")
-    ap.add_argument("--hf", help="a local transformers model folder")
-    ap.add_argument("--open-clip", default="ViT-B-32")
-    ap.add_argument("--pretrained", help="open_clip checkpoint file or tag")
-    ap.add_argument("--layers", type=int, default=9)
-    ap.add_argument("--vlnce", help="VLN-CE or ETPNav checkout (for the depth encoder)")
-    ap.add_argument("--depth-module", default="vlnce_baselines.models.encoders.resnet_encoders")
-    ap.add_argument("--etpnav", help="ETPNav checkout")
-    ap.add_argument("--ckpt", help="checkpoint file")
-    ap.add_argument("--vilmodel", default="vlnce_baselines.models.etp.vilmodel_cmt")
-    ap.add_argument("--model-class", default="GlocalTextPathNavCMT")
-    ap.add_argument("--bert-config", help="JSON config of the ETPNav transformer (else the checkpoint's)")
-    ap.add_argument("--state-prefix", default="net.module.vln_bert.")
-    ap.add_argument("--wp-ckpt", help="ETPNav waypoint predictor checkpoint")
-    ap.add_argument("--wp-module", default="vlnce_baselines.waypoint_pred.TRM_net")
-    a = ap.parse_args()
+    ap.add_argument("--hf", help="a local transformers model folder (clip, bert)")
+    ap.add_argument("--layers", type=int, default=9, help="bert: keep the first N layers (0: all)")
+    ap.add_argument("--ckpt", help="checkpoint file (ddppo, etpnav)")
+    ap.add_argument("--prefix", help="state-dict key prefix of the part to export (default: found from the known ones)")
+    ap.add_argument("--etpnav", help="ETPNav checkout (its bert_config/ folder)")
+    ap.add_argument("--task", choices=["r2r", "rxr"], default="r2r", help="etpnav: R2R-CE (BERT) or RxR-CE (XLM-R)")
+    ap.add_argument("--num-l-layers", type=int, default=9)
+    ap.add_argument("--num-pano-layers", type=int, default=2)
+    ap.add_argument("--num-x-layers", type=int, default=4)
+    ap.add_argument("--wp-ckpt", help="ETPNav waypoint predictor checkpoint (check_cwp_bestdist_hfov90)")
+    ap.add_argument("--record", action="store_true", help="also write <model>.check.safetensors (inputs, PyTorch outputs)")
+    a = ap.parse_args(argv)
+    if a.what == "contracts":
+        print(json.dumps({c: {"inputs": i, "outputs": o} for c, (i, o) in CONTRACTS.items()}))
+        return
+    torch.manual_seed(0)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    {"clip": export_clip, "bert": export_bert, "ddppo": export_ddppo, "etpnav": export_etpnav}[a.what](a, out)
-    (out / "EXPORTED.json").write_text(json.dumps({"what": a.what, "args": {k: str(v) for k, v in vars(a).items()}}))
+    try:
+        res, toks = {"clip": export_clip, "bert": export_bert, "ddppo": export_ddppo, "etpnav": export_etpnav}[a.what](a, out)
+    except (T.LayoutError, ExportRefused) as e:
+        fail(str(e))
+    (out / f"EXPORTED.{a.what}.json").write_text(json.dumps({
+        "what": a.what, "args": {k: str(v) for k, v in vars(a).items()},
+        "torch": torch.__version__, "max_abs_diff": res, "tokenizers": {k: str(v) for k, v in toks.items()}}, indent=2))
 
 
 if __name__ == "__main__":
