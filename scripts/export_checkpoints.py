@@ -220,12 +220,15 @@ def export(module, contract, path, make_inputs, variant="", meta=None, reference
         if problems:
             raise ExportRefused(f"{path.name}: the export does not conform to the `{contract}` contract:\n  "
                                 + "\n  ".join(problems))
-        sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+        so = ort.SessionOptions()
+        so.log_severity_level = 4  # failures are reported below, with the size that failed
+        sess = ort.InferenceSession(str(tmp), so, providers=["CPUExecutionProvider"])
         exact = copy.deepcopy(module).double().eval()
         worst = {n: 0.0 for n in names_out}
         worst32 = {n: 0.0 for n in names_out}
         record_tensors = {}
-        for ci, (size, case) in enumerate(zip(sizes, cases)):
+        for ci, (full, case) in enumerate(zip(sizes, cases)):
+            size = ", ".join(f"{k}={v}" for k, v in symbol_sizes(contract, full).items())
             with torch.no_grad():
                 ref32 = [t.numpy() for t in as_tuple(module(*case))]
                 ref = [t.float().numpy() for t in as_tuple(exact(*[x.double() if x.is_floating_point() else x

@@ -8,3 +8,4 @@ mod metrics;
 mod models;
 mod pipelines;
 mod tables;
+mod torch_export;

@@ -1,0 +1,208 @@
+#!/usr/bin/env python3
+"""Make fake checkpoints, export them as a user would, and prepare vln's agreement test.
+
+    .venv-torch/bin/python scripts/check_exports.py --out DIR [--force]
+
+  1. scripts/make_fake_checkpoints.py --out DIR/checkpoints --bad   (random init, published layouts)
+  2. scripts/export_checkpoints.py {clip, bert, ddppo, etpnav} ... --record, as separate
+     processes with the command lines a user types, into DIR/models/{clip,bert,ddppo,etpnav}
+     (the etpnav set also gets the depth encoder from the ETPNav checkpoint); --record writes
+     `<model>.check.safetensors` beside every file: seeded inputs at two sizes of each symbolic
+     axis and PyTorch's outputs (float64 run, and the float32 run as `torch32`)
+  3. bad inputs: the exporter on the damaged checkpoints (a renamed key, a wrong shape, a
+     deleted key) must fail listing each of them and write nothing
+  4. refused exports: modules whose export breaks the contract (rank, dtype, a size baked in
+     by tracing, a traced branch) must be refused with nothing left in the output folder
+  5. DIR/report.json: the files, the exporter's messages, and the source tokenizers' ids of a
+     sentence (the Rust test compares vln's tokenizer on the exported tokenizer.json with them)
+
+tests/integration/torch_export.rs runs this and then every exported file through vln. A stamp
+(hash of the scripts and the torch/transformers versions) makes a rerun with nothing changed a
+no-op; --force redoes everything.
+"""
+import argparse
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
+
+import export_checkpoints as E  # noqa: E402
+
+SCRIPTS = ("check_exports.py", "export_checkpoints.py", "make_fake_checkpoints.py", "torch_layouts.py", "models_vocab.py")
+SENTENCE = "Walk past the red sofa, turn left at the coffee table and stop by the tv stand."
+
+
+def stamp():
+    import transformers
+    h = hashlib.sha256(f"torch {torch.__version__} transformers {transformers.__version__}".encode())
+    for f in SCRIPTS:
+        h.update((HERE / f).read_bytes())
+    return h.hexdigest()
+
+
+def run(args, expect_ok=True):
+    t0 = time.time()
+    p = subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True)
+    if expect_ok and p.returncode != 0:
+        sys.exit(f"check_exports: {' '.join(map(str, args))} failed ({p.returncode}):\n{p.stdout}\n{p.stderr}")
+    sys.stdout.write(p.stdout)
+    return p, time.time() - t0
+
+
+# -------------------------------------------------------------------------------------------
+# Exports whose files break the contract: each must be refused and leave nothing behind
+# -------------------------------------------------------------------------------------------
+class Features(nn.Module):
+    """A small stand-in image tower (N,3,224,224) -> (N,512) that the tampered variants modify."""
+
+    def __init__(self, how):
+        super().__init__()
+        self.how = how
+        self.proj = nn.Linear(3, 512)
+
+    def forward(self, rgb):
+        f = self.proj(rgb.mean(dim=(2, 3)))
+        if self.how == "rank":
+            return f.unsqueeze(-1)  # (N, 512, 1)
+        if self.how == "dtype":
+            return f.double()
+        if self.how == "baked_size":
+            return f.reshape(int(rgb.shape[0]), 512)  # a traced Python int: N fixed at 2
+        if self.how == "traced_branch":
+            return f if bool(rgb.shape[0] == 2) else -f  # the branch taken at the tracing size stays
+        return f
+
+
+def tamper_checks(out):
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+
+    def images(s):
+        return (torch.randn(s["N"], 3, 224, 224, generator=E.gen(s["N"])),)
+    for how in ("rank", "dtype", "baked_size", "traced_branch"):
+        path = out / f"{how}.onnx"
+        try:
+            E.export(Features(how), "clip_image", path, images)
+            msg, refused = "exported", False
+        except E.ExportRefused as e:
+            msg, refused = str(e), True
+        left = sorted(p.name for p in out.iterdir() if p.name.startswith(how + "."))
+        results.append({"case": how, "refused": refused, "message": msg, "files_left": left})
+        print(f"check_exports: tampered export `{how}`: {'refused' if refused else 'NOT refused'}: {msg.splitlines()[0]}")
+    return results
+
+
+def renamed_output_check(out):
+    """The exporter's own contract check on a file whose output name is not the contract's."""
+    import onnx
+    out.mkdir(parents=True, exist_ok=True)
+    m = Features("renamed").eval()
+    path = out / "renamed_output.onnx"
+    with torch.no_grad():
+        torch.onnx.export(m, (torch.randn(2, 3, 224, 224),), str(path), input_names=["rgb"], output_names=["features"],
+                          dynamic_axes={"rgb": {0: "N"}, "features": {0: "N"}}, opset_version=18, dynamo=False)
+    problems = E.contract_problems(onnx.load(str(path)), "clip_image")
+    path.unlink()
+    return {"case": "renamed_output", "refused": bool(problems), "message": "; ".join(problems), "files_left": []}
+
+
+# -------------------------------------------------------------------------------------------
+def source_ids(kind, src):
+    import tokenizers
+    import transformers as tr
+    if kind == "vocab":
+        tok = tr.BertTokenizer.from_pretrained(str(src))
+        return tok(SENTENCE)["input_ids"]
+    return tokenizers.Tokenizer.from_file(str(src)).encode(SENTENCE).ids
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--force", action="store_true")
+    a = ap.parse_args()
+    out = Path(a.out).resolve()
+    report_path = out / "report.json"
+    want = stamp()
+    if not a.force and report_path.is_file():
+        old = json.loads(report_path.read_text())
+        files = [Path(m[k]) for m in old.get("modules", []) for k in ("onnx", "check")]
+        if old.get("stamp") == want and files and all(f.is_file() for f in files):
+            print(f"check_exports: {out} is current")
+            return
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    t_all = time.time()
+    seconds = {}
+    ck = out / "checkpoints"
+    _, seconds["fake_checkpoints"] = run([HERE / "make_fake_checkpoints.py", "--out", ck, "--bad"])
+    paths = json.loads((ck / "CHECKPOINTS.json").read_text())
+    exp = HERE / "export_checkpoints.py"
+    models = out / "models"
+    jobs = {
+        "clip": ["clip", "--hf", paths["clip_hf"], "--out", models / "clip", "--record"],
+        "bert": ["bert", "--hf", paths["bert_hf"], "--layers", "9", "--out", models / "bert", "--record"],
+        "ddppo": ["ddppo", "--ckpt", paths["ddppo"], "--out", models / "ddppo", "--record"],
+        "etpnav": ["etpnav", "--etpnav", paths["etpnav_checkout"], "--ckpt", paths["etpnav_ckpt"],
+                   "--wp-ckpt", paths["etpnav_wp"], "--out", models / "etpnav", "--record"],
+        "etpnav_depth": ["ddppo", "--ckpt", paths["etpnav_ckpt"], "--out", models / "etpnav", "--record"],
+    }
+    commands = {}
+    for name, args in jobs.items():
+        commands[name] = "export_checkpoints.py " + " ".join(str(x) for x in args)
+        _, seconds[f"export_{name}"] = run([exp, *args])
+
+    modules = []
+    for f in sorted(models.rglob("*.onnx")):
+        check = f.with_name(f.stem + ".check.safetensors")
+        import onnx
+        meta = {p.key: p.value for p in onnx.load(str(f), load_external_data=False).metadata_props}
+        modules.append({"set": f.parent.name, "onnx": str(f), "check": str(check), "contract": meta["vln.contract"]})
+
+    bad = []
+    for name, args, defect in (
+            ("ddppo", ["ddppo", "--ckpt", paths["bad_ddppo"]], paths["defects"]["ddppo"]),
+            ("waypoint", ["etpnav", "--etpnav", paths["etpnav_checkout"], "--wp-ckpt", paths["bad_waypoint"]],
+             paths["defects"]["waypoint"])):
+        dst = out / "bad-out" / name
+        p, _ = run([exp, *args, "--out", dst], expect_ok=False)
+        left = sorted(x.name for x in dst.iterdir()) if dst.exists() else []
+        bad.append({"case": name, "rc": p.returncode, "stderr": p.stderr, "defect": defect, "files_left": left})
+        print(f"check_exports: bad checkpoint `{name}`: exit {p.returncode}, files left: {left}")
+
+    tamper = tamper_checks(out / "tampered") + [renamed_output_check(out / "tampered")]
+
+    toks = []
+    for m in modules:
+        if m["contract"] not in ("clip_text", "text_encoder"):
+            continue
+        if m["set"] == "clip":
+            kind, src = "json", Path(paths["clip_hf"]) / "tokenizer.json"
+        elif m["set"] == "bert":
+            kind, src = "json", Path(paths["bert_hf"]) / "tokenizer.json"
+        else:
+            kind, src = "vocab", Path(paths["etpnav_checkout"]) / "bert_config/bert-base-uncased"
+        toks.append({"onnx": m["onnx"], "contract": m["contract"], "source": str(src), "text": SENTENCE,
+                     "ids": source_ids(kind, src)})
+
+    seconds["total"] = time.time() - t_all
+    import transformers
+    report = {"stamp": want, "torch": torch.__version__, "transformers": transformers.__version__,
+              "commands": commands, "modules": modules, "bad": bad, "tamper": tamper, "tokenizers": toks,
+              "seconds": seconds}
+    report_path.write_text(json.dumps(report, indent=2))
+    print(f"check_exports: {len(modules)} exported files, report {report_path} ({seconds['total']:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,270 @@
+//! Real checkpoint layouts through vln: scripts/check_exports.py makes random-init checkpoints
+//! in the published file layouts (CLIP ViT-B/32 and BERT folders, the DD-PPO .pth, ETPNav's
+//! ckpt.iter*.pth and waypoint predictor), exports them with scripts/export_checkpoints.py and
+//! records seeded inputs and PyTorch's outputs beside each file; here every file is loaded with
+//! `Model::load` and run with `Model::run`, and each output must be within 1e-4 of PyTorch.
+//!
+//! Needs .venv-torch (`bash scripts/setup.sh --torch`); without it these tests fail. The first
+//! run takes about three minutes on two cores (a rerun with unchanged scripts reuses the files).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+use serde_json::Value;
+use vln::models::{check_dir, DType, Dim, Model, Runtime, RuntimeOptions, Tensor, TextTokenizer};
+
+use crate::support::repo_root;
+
+const TOL: f32 = 1e-4;
+
+fn torch_python() -> PathBuf {
+    if let Ok(p) = std::env::var("VLN_TORCH_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let p = repo_root().join(".venv-torch/bin/python");
+    assert!(
+        p.exists(),
+        "no {}: the checkpoint export tests need torch; run `bash scripts/setup.sh --torch` first",
+        p.display()
+    );
+    p
+}
+
+/// scripts/check_exports.py into target/torch-export-check, once per test process.
+fn check_out() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let out = repo_root().join("target/torch-export-check");
+        let o = Command::new(torch_python())
+            .arg(repo_root().join("scripts/check_exports.py"))
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .expect("spawn .venv-torch/bin/python");
+        let text = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "scripts/check_exports.py failed:\n{text}");
+        out
+    })
+}
+
+fn report() -> Value {
+    let p = check_out().join("report.json");
+    serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// The tensors of a .safetensors file (F32 and I64) and its metadata.
+fn read_safetensors(path: &Path) -> (BTreeMap<String, Tensor>, BTreeMap<String, String>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    let mut tensors = BTreeMap::new();
+    let mut meta = BTreeMap::new();
+    for (k, v) in header.as_object().unwrap() {
+        if k == "__metadata__" {
+            for (mk, mv) in v.as_object().unwrap() {
+                meta.insert(mk.clone(), mv.as_str().unwrap_or_default().to_string());
+            }
+            continue;
+        }
+        let shape: Vec<usize> = v["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect();
+        let off: Vec<usize> = v["data_offsets"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect();
+        let raw = &data[off[0]..off[1]];
+        let t = match v["dtype"].as_str().unwrap() {
+            "F32" => Tensor::f32(shape, raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()),
+            "I64" => Tensor::i64(shape, raw.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap())).collect()),
+            other => panic!("{}: tensor {k}: dtype {other}", path.display()),
+        }
+        .unwrap();
+        tensors.insert(k.clone(), t);
+    }
+    (tensors, meta)
+}
+
+/// Largest |a - b| over finite entries; the non-finite entries (the planner's -inf) must agree.
+fn max_abs_diff(what: &str, a: &Tensor, b: &Tensor) -> f32 {
+    assert_eq!(a.shape, b.shape, "{what}: shapes");
+    let (a, b) = (a.as_f32().unwrap(), b.as_f32().unwrap());
+    let mut worst = 0f32;
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        if !x.is_finite() || !y.is_finite() {
+            assert_eq!(x, y, "{what}: element {i}: {x} vs {y}");
+            continue;
+        }
+        worst = worst.max((x - y).abs());
+    }
+    worst
+}
+
+#[test]
+fn exported_checkpoints_match_pytorch_through_vln() {
+    let rep = report();
+    let rt = Runtime::new(RuntimeOptions::with_threads(2, 1)).expect("ONNX Runtime from .venv (bash scripts/setup.sh)");
+    let modules = rep["modules"].as_array().unwrap();
+    let contracts: std::collections::BTreeSet<&str> = modules.iter().map(|m| m["contract"].as_str().unwrap()).collect();
+    for c in ["clip_image", "clip_text", "depth_encoder", "text_encoder", "waypoint_predictor", "panorama_encoder", "planner"] {
+        assert!(contracts.contains(c), "no export for contract {c}: {contracts:?}");
+    }
+    let mut rows = Vec::new();
+    let mut failures = Vec::new();
+    for m in modules {
+        let onnx = PathBuf::from(m["onnx"].as_str().unwrap());
+        let model = Model::load(&rt, &onnx, None).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(model.contract.name, m["contract"].as_str().unwrap(), "{}", onnx.display());
+        assert_eq!(model.meta("vln.size"), Some("checkpoint"), "{}", onnx.display());
+        let (st, meta) = read_safetensors(Path::new(m["check"].as_str().unwrap()));
+        let cases: usize = meta["cases"].parse().unwrap();
+        assert!(cases >= 2, "{}: {cases} cases (two sizes of every axis are needed)", onnx.display());
+        let mut worst: BTreeMap<String, (f32, f32)> = BTreeMap::new();
+        for c in 0..cases {
+            let inputs: Vec<(String, &Tensor)> = model
+                .inputs
+                .iter()
+                .map(|d| {
+                    let k = format!("case{c}.in.{}", d.name);
+                    (d.name.clone(), st.get(&k).unwrap_or_else(|| panic!("{}: no {k}", onnx.display())))
+                })
+                .collect();
+            let refs: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), *t)).collect();
+            let outs = model.run(&refs).unwrap_or_else(|e| panic!("{e}"));
+            for (name, t) in &outs {
+                let what = format!("{} case {c} {name}", onnx.display());
+                let d = max_abs_diff(&what, t, &st[&format!("case{c}.out.{name}")]);
+                let d32 = max_abs_diff(&what, t, &st[&format!("case{c}.torch32.{name}")]);
+                let e = worst.entry(name.clone()).or_insert((0.0, 0.0));
+                *e = (e.0.max(d), e.1.max(d32));
+            }
+        }
+        let set = m["set"].as_str().unwrap();
+        let file = onnx.file_name().unwrap().to_string_lossy().into_owned();
+        for (name, (d, d32)) in worst {
+            if !(d <= TOL) {
+                failures.push(format!("{set}/{file} {name}: {d:e}"));
+            }
+            rows.push(format!("| {set} | {file} | {} | {name} | {d:.2e} | {d32:.2e} |", model.contract.name));
+        }
+    }
+    println!("\n| set | file | contract | output | max abs diff vs PyTorch (float64) | vs PyTorch float32 |\n|---|---|---|---|---:|---:|");
+    for r in &rows {
+        println!("{r}");
+    }
+    assert!(failures.is_empty(), "outputs further than {TOL} from PyTorch: {failures:?}");
+
+    // and `vln models check` accepts every exported set as it stands
+    for set in ["clip", "bert", "ddppo", "etpnav"] {
+        let dir = check_out().join("models").join(set);
+        let reports = check_dir(&dir, &RuntimeOptions::with_threads(2, 1)).unwrap();
+        assert!(!reports.is_empty(), "{}", dir.display());
+        for r in &reports {
+            assert!(r.error.is_none(), "{}: {:?}", dir.display(), r);
+        }
+    }
+}
+
+/// The exporter's contract table (its refusal check) is the same as vln's.
+#[test]
+fn export_contracts_agree_with_vln() {
+    let o = Command::new(torch_python())
+        .arg(repo_root().join("scripts/export_checkpoints.py"))
+        .arg("contracts")
+        .output()
+        .expect("spawn .venv-torch/bin/python");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let table = table.as_object().unwrap();
+    assert_eq!(table.len(), 7, "{table:?}");
+    for (name, spec) in table {
+        let c = vln::models::contract(name).unwrap_or_else(|| panic!("exporter contract {name} is not vln's"));
+        for (kind, ours) in [("inputs", c.inputs), ("outputs", c.outputs)] {
+            let theirs = spec[kind].as_array().unwrap();
+            let ours: Vec<_> = ours.iter().filter(|s| !s.optional).collect();
+            assert_eq!(theirs.len(), ours.len(), "{name} {kind}");
+            for (t, s) in theirs.iter().zip(ours) {
+                assert_eq!(t[0].as_str().unwrap(), s.name, "{name} {kind}");
+                let dt = match s.dtype {
+                    DType::F32 => "f32",
+                    DType::I64 => "i64",
+                };
+                assert_eq!(t[1].as_str().unwrap(), dt, "{name} {}", s.name);
+                let dims: Vec<String> = t[2].as_array().unwrap().iter().map(|d| d.to_string().trim_matches('"').to_string()).collect();
+                let want: Vec<String> = s
+                    .dims
+                    .iter()
+                    .map(|d| match d {
+                        Dim::Fixed(n) => n.to_string(),
+                        Dim::Sym(x) => x.to_string(),
+                    })
+                    .collect();
+                assert_eq!(dims, want, "{name} {}", s.name);
+            }
+        }
+    }
+}
+
+/// A checkpoint with a renamed key, a wrong shape and a deleted key is an error that lists each
+/// of them and writes nothing; exports that break the contract are refused before they exist.
+#[test]
+fn export_refuses_bad_checkpoints_and_broken_exports() {
+    let rep = report();
+    let bad = rep["bad"].as_array().unwrap();
+    assert_eq!(bad.len(), 2);
+    for b in bad {
+        let case = b["case"].as_str().unwrap();
+        let err = b["stderr"].as_str().unwrap();
+        assert_ne!(b["rc"].as_i64().unwrap(), 0, "{case}: the export of a damaged checkpoint succeeded:\n{err}");
+        let d = &b["defect"];
+        let section = |title: &str| -> String {
+            let start = err.find(title).unwrap_or_else(|| panic!("{case}: no `{title}` in:\n{err}"));
+            err[start..].lines().skip(1).take_while(|l| l.starts_with("    ")).collect::<Vec<_>>().join("\n")
+        };
+        let missing = section("missing keys");
+        let unexpected = section("unexpected keys");
+        let misshaped = section("mis-shaped keys");
+        for (list, key) in [
+            (&missing, d["renamed_from"].as_str().unwrap()),
+            (&missing, d["deleted"].as_str().unwrap()),
+            (&unexpected, d["renamed_to"].as_str().unwrap()),
+            (&misshaped, d["misshaped"].as_str().unwrap()),
+        ] {
+            assert!(list.lines().any(|l| l.trim_start().starts_with(&format!("{key} "))), "{case}: {key} not listed:\n{err}");
+        }
+        assert!(misshaped.contains("expected shape") && misshaped.contains(", got ("), "{case}: {err}");
+        assert!(err.contains("nothing was exported"), "{case}: {err}");
+        assert!(b["files_left"].as_array().unwrap().is_empty(), "{case}: files written: {}", b["files_left"]);
+        println!("{case}: {err}");
+    }
+    let tamper = rep["tamper"].as_array().unwrap();
+    let expect = [
+        ("rank", "`image_features`: rank 3"),
+        ("dtype", "`image_features`: dtype DOUBLE"),
+        ("baked_size", "cannot run the export at size N=3"),
+        ("traced_branch", "differs from PyTorch"),
+        ("renamed_output", "output `image_features` missing"),
+    ];
+    assert_eq!(tamper.len(), expect.len());
+    for (t, (case, needle)) in tamper.iter().zip(expect) {
+        let msg = t["message"].as_str().unwrap();
+        assert_eq!(t["case"].as_str().unwrap(), case);
+        assert!(t["refused"].as_bool().unwrap(), "{case}: a broken export was accepted: {msg}");
+        assert!(msg.contains(needle), "{case}: {msg}");
+        assert!(t["files_left"].as_array().unwrap().is_empty(), "{case}: {}", t["files_left"]);
+    }
+}
+
+/// The tokenizer.json written beside each text model tokenises as the checkpoint's own tokenizer.
+#[test]
+fn exported_tokenizers_match_their_sources() {
+    let rep = report();
+    let toks = rep["tokenizers"].as_array().unwrap();
+    assert_eq!(toks.len(), 3, "clip_text, the BERT and the ETPNav text encoders: {toks:?}");
+    for t in toks {
+        let onnx = PathBuf::from(t["onnx"].as_str().unwrap());
+        let tok = TextTokenizer::for_model(&onnx, t["contract"].as_str().unwrap(), 80).unwrap();
+        let ids = tok.encode(t["text"].as_str().unwrap()).unwrap();
+        let want: Vec<i64> = t["ids"].as_array().unwrap().iter().map(|v| v.as_i64().unwrap()).collect();
+        assert_eq!(ids, want, "{}: vln's ids differ from {}", onnx.display(), t["source"]);
+        assert!(!tok.tokens(t["text"].as_str().unwrap()).unwrap().iter().any(|s| s == "[UNK]"));
+    }
+}
