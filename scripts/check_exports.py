@@ -6,7 +6,8 @@
   1. scripts/make_fake_checkpoints.py --out DIR/checkpoints --bad   (random init, published layouts)
   2. scripts/export_checkpoints.py {clip, bert, ddppo, etpnav} ... --record, as separate
      processes with the command lines a user types, into DIR/models/{clip,bert,ddppo,etpnav}
-     (the etpnav set also gets the depth encoder from the ETPNav checkpoint); --record writes
+     (the etpnav set also gets the depth encoder and OpenAI's CLIP from the ETPNav checkpoint,
+     so it is a whole ETPNav model set from one file); --record writes
      `<model>.check.safetensors` beside every file: seeded inputs at two sizes of each symbolic
      axis and PyTorch's outputs (float64 run, and the float32 run as `torch32`)
   3. bad inputs: the exporter on the damaged checkpoints (a renamed key, a wrong shape, a
@@ -156,6 +157,8 @@ def main():
         "etpnav": ["etpnav", "--etpnav", paths["etpnav_checkout"], "--ckpt", paths["etpnav_ckpt"],
                    "--wp-ckpt", paths["etpnav_wp"], "--out", models / "etpnav", "--record"],
         "etpnav_depth": ["ddppo", "--ckpt", paths["etpnav_ckpt"], "--out", models / "etpnav", "--record"],
+        "etpnav_clip": ["clip", "--openai", paths["etpnav_ckpt"], "--tokenizer",
+                        Path(paths["clip_hf"]) / "tokenizer.json", "--out", models / "etpnav", "--record"],
     }
     commands = {}
     for name, args in jobs.items():
@@ -186,7 +189,7 @@ def main():
     for m in modules:
         if m["contract"] not in ("clip_text", "text_encoder"):
             continue
-        if m["set"] == "clip":
+        if m["set"] in ("clip", "etpnav") and m["contract"] == "clip_text":
             kind, src = "json", Path(paths["clip_hf"]) / "tokenizer.json"
         elif m["set"] == "bert":
             kind, src = "json", Path(paths["bert_hf"]) / "tokenizer.json"

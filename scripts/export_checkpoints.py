@@ -3,6 +3,7 @@
 
     PY=.venv-torch/bin/python    # bash scripts/setup.sh --torch
     $PY scripts/export_checkpoints.py clip   --out models/real --hf DIR      # openai/clip-vit-base-patch32 folder
+    $PY scripts/export_checkpoints.py clip   --out models/real --openai ViT-B-32.pt|ckpt.iter*.pth --tokenizer FILE
     $PY scripts/export_checkpoints.py bert   --out models/real --hf DIR [--layers 9]   # bert-base-uncased folder
     $PY scripts/export_checkpoints.py ddppo  --out models/real --ckpt data/ddppo-models/gibson-2plus-resnet50.pth
     $PY scripts/export_checkpoints.py etpnav --out models/real --ckpt ckpt.iter*.pth --etpnav CHECKOUT \\
@@ -17,7 +18,10 @@ Input layouts (state dict keys and shapes, loaded into this project's own module
 in scripts/torch_layouts.py with a strict check: a missing, unexpected or mis-shaped key stops
 the export with the full list, nothing is loaded partially):
   clip    transformers CLIPModel folder, ViT-B/32 config (vision 768 x 12, patch 32; text 512 x 12,
-          77 tokens; projection 512); its tokenizer.json is copied.
+          77 tokens; projection 512); its tokenizer.json is copied. Or (--openai) the `clip`
+          package's layout ETPNav uses: OpenAI's ViT-B-32.pt (TorchScript archive), a plain state
+          dict, or an ETPNav checkpoint (net.rgb_encoder.model.*, fp16 as clip.load leaves it on a
+          GPU); converted to transformers' keys and checked against an OpenAI-layout forward.
   bert    transformers BERT folder (BertModel, BertForMaskedLM or BertForPreTraining keys;
           `bert.` prefix, LayerNorm gamma/beta and the cls.* heads / pooler handled); the first
           --layers layers are kept (ETPNav initialises its language encoder from 9).
@@ -345,25 +349,67 @@ def copy_tokenizer(src_dir, dst, build=None):
     return dst
 
 
+def openai_state(path):
+    """The `clip` package's files: OpenAI's TorchScript archive (ViT-B-32.pt), a plain state dict,
+    or a training checkpoint that embeds one (ETPNav's net.rgb_encoder.model.*)."""
+    try:
+        return torch.jit.load(str(path), map_location="cpu").state_dict()
+    except Exception:  # noqa: BLE001 - not a TorchScript archive
+        ck = T.torch_load(path)
+        return checkpoint_state(ck, path)
+
+
+class Encode(nn.Module):
+    def __init__(self, fn):
+        super().__init__()
+        self.fn = fn
+
+    def forward(self, x):
+        return self.fn(x)
+
+
 def export_clip(a, out):
     import transformers as tr
-    d = hf_folder(a)
-    cfg = T.eager(tr.CLIPConfig.from_pretrained(str(d)))
-    v, t = cfg.vision_config, cfg.text_config
-    if (v.image_size, v.patch_size, cfg.projection_dim) != (224, 32, 512) or t.max_position_embeddings != CLIP_CTX:
-        fail(f"{d}: a CLIP with image {v.image_size}, patch {v.patch_size}, projection {cfg.projection_dim}, "
-             f"context {t.max_position_embeddings}; the contracts need ViT-B/32 (224, 32, 512, 77)")
-    model = tr.CLIPModel(cfg).eval()
-    state, src = T.read_safetensors_or_bin(d)
-    T.load_strict(model, state, src, "transformers CLIPModel", HF_IGNORED)
-    tok = copy_tokenizer(d, out / "clip_text.tokenizer.json", lambda: tr.AutoTokenizer.from_pretrained(str(d)))
-    vocab = t.vocab_size
+    refs = {}
+    if a.openai:
+        state = openai_state(a.openai)
+        prefix = a.prefix
+        if prefix is None:
+            prefix = next((p for p in T.OPENAI_CLIP_PREFIXES if p + "visual.conv1.weight" in state), None)
+            if prefix is None:
+                fail(f"{a.openai}: no OpenAI CLIP weights (no key ending in visual.conv1.weight under "
+                     f"{', '.join(repr(p) for p in T.OPENAI_CLIP_PREFIXES)})")
+        sub = T.sub_state(state, prefix) if prefix else state
+        oa = T.load_strict(T.OpenAIClip(), sub, f"{a.openai} (keys under {prefix!r})" if prefix else str(a.openai),
+                           "OpenAI CLIP ViT-B/32", T.OPENAI_IGNORED).float().eval()
+        model = tr.CLIPModel(T.eager(T.clip_config())).eval()
+        model.load_state_dict(T.openai_to_hf_clip(oa.state_dict()), strict=True)
+        if not a.tokenizer:
+            fail("clip --openai: the clip package has no tokenizer.json; give --tokenizer FILE (CLIP's, e.g. the "
+                 "tokenizer.json of openai/clip-vit-base-patch32)")
+        tok = out / "clip_text.tokenizer.json"
+        shutil.copyfile(a.tokenizer, tok)
+        refs = {"image": Encode(oa.encode_image), "text": Encode(oa.encode_text)}
+        source = str(a.openai)
+    else:
+        d = hf_folder(a)
+        cfg = T.eager(tr.CLIPConfig.from_pretrained(str(d)))
+        v, t = cfg.vision_config, cfg.text_config
+        if (v.image_size, v.patch_size, cfg.projection_dim) != (224, 32, 512) or t.max_position_embeddings != CLIP_CTX:
+            fail(f"{d}: a CLIP with image {v.image_size}, patch {v.patch_size}, projection {cfg.projection_dim}, "
+                 f"context {t.max_position_embeddings}; the contracts need ViT-B/32 (224, 32, 512, 77)")
+        model = tr.CLIPModel(cfg).eval()
+        state, src = T.read_safetensors_or_bin(d)
+        T.load_strict(model, state, src, "transformers CLIPModel", HF_IGNORED)
+        tok = copy_tokenizer(d, out / "clip_text.tokenizer.json", lambda: tr.AutoTokenizer.from_pretrained(str(d)))
+        source = str(d)
+    vocab = model.config.text_config.vocab_size
     res = {}
 
     def images(s):
         return (torch.randn(s["N"], 3, 224, 224, generator=gen(10 + s["N"])),)
     res["clip_image"] = export(ClipImage(model), "clip_image", out / "clip_image.onnx", images, record=a.record,
-                               meta={"vln.source": str(d)})
+                               meta={"vln.source": source}, reference=refs.get("image"))
 
     def ids(s):
         n, g = s["N"], gen(20 + s["N"])
@@ -375,7 +421,8 @@ def export_clip(a, out):
             x[i, ln] = vocab - 1  # <|endoftext|>: the highest id, found with ArgMax
         return (x,)
     res["clip_text"] = export(ClipText(model), "clip_text", out / "clip_text.onnx", ids, record=a.record,
-                              meta={"vln.source": str(d), "vln.tokenizer": "clip", "vln.pad_id": 0})
+                              meta={"vln.source": source, "vln.tokenizer": "clip", "vln.pad_id": 0},
+                              reference=refs.get("text"))
     return res, {"clip_text": tok}
 
 
@@ -619,6 +666,8 @@ def main(argv=None):
     ap.add_argument("what", choices=["clip", "bert", "ddppo", "etpnav", "contracts"])
     ap.add_argument("--out", default="models/real")
     ap.add_argument("--hf", help="a local transformers model folder (clip, bert)")
+    ap.add_argument("--openai", help="clip: the clip package's ViT-B-32.pt, a state dict, or an ETPNav checkpoint")
+    ap.add_argument("--tokenizer", help="clip --openai: CLIP's tokenizer.json")
     ap.add_argument("--layers", type=int, default=9, help="bert: keep the first N layers (0: all)")
     ap.add_argument("--ckpt", help="checkpoint file (ddppo, etpnav)")
     ap.add_argument("--prefix", help="state-dict key prefix of the part to export (default: found from the known ones)")

@@ -18,9 +18,9 @@ files' structure, key names and shapes, so the exporter runs on them exactly as 
   DIR/etpnav/bert_config/bert-base-uncased/{config.json, vocab.txt}   (as in the ETPNav checkout)
   DIR/etpnav/data/logs/checkpoints/ckpt.iter12000.pth
                                   ETPNav's save_checkpoint dict: {"state_dict": net.vln_bert.* +
-                                  net.depth_encoder.visual_encoder.* + a few net.rgb_encoder.model.*
-                                  keys (the full OpenAI CLIP is left out, 600 MB), "config",
-                                  "optim_state", "iteration"}
+                                  net.depth_encoder.visual_encoder.* + net.rgb_encoder.model.*
+                                  (OpenAI CLIP layout, fp16 but LayerNorms: the fake HF CLIP's
+                                  weights), "config", "optim_state", "iteration"}
   DIR/etpnav/data/wp_pred/check_cwp_bestdist_hfov90
                                   {"predictor": {"state_dict": BinaryDistPredictor_TRM}}
 
@@ -158,11 +158,11 @@ def write_etpnav(out, seed):
     depth = seeded(seed + 4, T.DdppoDepthEncoder)
     sd = {f"net.vln_bert.{k}": v for k, v in vln_bert.state_dict().items()}
     sd.update({f"net.depth_encoder.visual_encoder.{k}": v for k, v in depth.state_dict().items()})
-    g = torch.Generator().manual_seed(seed + 5)
-    for k, s in {"net.rgb_encoder.model.positional_embedding": (77, 512),
-                 "net.rgb_encoder.model.visual.class_embedding": (768,),
-                 "net.rgb_encoder.model.logit_scale": ()}.items():
-        sd[k] = torch.randn(s, generator=g)
+    # ETPNav's CLIPEncoder: the clip package's ViT-B/32, fp16 but for its LayerNorms as clip.load
+    # leaves it on a GPU; here the weights of the fake transformers CLIP, in OpenAI's layout
+    clip = seeded(seed, lambda: __import__("transformers").CLIPModel(T.clip_config()))
+    for k, v in T.hf_to_openai_clip(clip.state_dict()).items():
+        sd[f"net.rgb_encoder.model.{k}"] = v if (".ln_" in k or k.startswith("ln_")) else v.half()
     ckpt = root / "data/logs/checkpoints/ckpt.iter12000.pth"
     ckpt.parent.mkdir(parents=True, exist_ok=True)
     cfg = unimportable_config({"MODEL": {"task_type": "r2r", "use_depth_embedding": True, "use_sprels": True}})

@@ -15,7 +15,9 @@ stands for, so that a real checkpoint loads into it with the strict check of `lo
                          global map encoder with 4 graph-aware cross-modal layers, global SAP head
   TrmWaypointPredictor   ETPNav's `BinaryDistPredictor_TRM` (waypoint_pred/TRM_net.py), the state
                          dict under `['predictor']['state_dict']` of `check_cwp_bestdist_hfov*`
-  clip_model / bert_model  transformers' CLIPModel (ViT-B/32) and BertModel built from configs
+  OpenAIClip             the `clip` package's ViT-B/32 (OpenAI's ViT-B-32.pt, ETPNav's
+                         net.rgb_encoder.model.*), converted to transformers' CLIPModel keys
+  clip_config / bert_config  transformers' CLIPModel (ViT-B/32) and BertModel configs
 
 Facts used (from the published code): key names, shapes, the masks (-10000 additive),
 LayerNorm epsilons (BERT-style 1e-12, the pano encoder's torch defaults 1e-5 inside the layers),
@@ -379,12 +381,15 @@ class PackedAttention(nn.Module):
         self.out_proj = nn.Linear(width, width)
         nn.init.xavier_uniform_(self.in_proj_weight)
 
-    def forward(self, x, pad):  # x: (B, L, D), pad: (B, L) True = padding key
+    def forward(self, x, pad=None, add_mask=None):  # x: (B, L, D), pad: (B, L) True = padding key
         b, n, d = x.shape
-        q, k, v = F.linear(x, self.in_proj_weight, self.in_proj_bias).chunk(3, dim=-1)
+        q, k, v = F.linear(x, self.in_proj_weight, self.in_proj_bias).chunk(3, dim=-1)  # q, k, v order
         split = lambda t: t.reshape(b, n, self.heads, self.dh).transpose(1, 2)  # noqa: E731
         s = torch.matmul(split(q), split(k).transpose(-1, -2)) / math.sqrt(self.dh)
-        s = s.masked_fill(pad[:, None, None, :], float("-inf"))
+        if pad is not None:
+            s = s.masked_fill(pad[:, None, None, :], float("-inf"))
+        if add_mask is not None:
+            s = s + add_mask
         o = torch.matmul(torch.softmax(s, -1), split(v)).transpose(1, 2).reshape(b, n, d)
         return self.out_proj(o)
 
@@ -567,6 +572,150 @@ class TrmWaypointPredictor(nn.Module):
         for blk in self.waypoint_TRM.bert.encoder.layer:
             x = blk(x, self.attn_mask)
         return self.vis_classifier(x).reshape(b, 120, 12)
+
+
+# -------------------------------------------------------------------------------------------
+# OpenAI CLIP ViT-B/32 (the `clip` package's state dict: ViT-B-32.pt, ETPNav's net.rgb_encoder.model.*)
+# -------------------------------------------------------------------------------------------
+def quick_gelu(x):
+    return x * torch.sigmoid(1.702 * x)
+
+
+class OpenAIResBlock(nn.Module):
+    def __init__(self, width, heads):
+        super().__init__()
+        self.attn = PackedAttention(width, heads)
+        self.ln_1 = nn.LayerNorm(width)
+        self.mlp = nn.Sequential()
+        self.mlp.add_module("c_fc", nn.Linear(width, width * 4))
+        self.mlp.add_module("c_proj", nn.Linear(width * 4, width))
+        self.ln_2 = nn.LayerNorm(width)
+
+    def forward(self, x, add_mask=None):
+        x = x + self.attn(self.ln_1(x), add_mask=add_mask)
+        return x + self.mlp.c_proj(quick_gelu(self.mlp.c_fc(self.ln_2(x))))
+
+
+class OpenAITransformer(nn.Module):
+    def __init__(self, width, layers, heads):
+        super().__init__()
+        self.resblocks = nn.ModuleList([OpenAIResBlock(width, heads) for _ in range(layers)])
+
+
+class OpenAIVisual(nn.Module):
+    def __init__(self, width=768, layers=12, heads=12, patch=32, size=224, out=512):
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, width, patch, patch, bias=False)
+        self.class_embedding = nn.Parameter(torch.randn(width) * width ** -0.5)
+        self.positional_embedding = nn.Parameter(torch.randn((size // patch) ** 2 + 1, width) * width ** -0.5)
+        self.ln_pre = nn.LayerNorm(width)
+        self.transformer = OpenAITransformer(width, layers, heads)
+        self.ln_post = nn.LayerNorm(width)
+        self.proj = nn.Parameter(torch.randn(width, out) * width ** -0.5)
+
+    def forward(self, x):
+        x = self.conv1(x).flatten(2).transpose(1, 2)
+        cls = self.class_embedding.expand(x.shape[0], 1, -1)
+        x = self.ln_pre(torch.cat([cls, x], 1) + self.positional_embedding)
+        for blk in self.transformer.resblocks:
+            x = blk(x)
+        return self.ln_post(x[:, 0]) @ self.proj
+
+
+class OpenAIClip(nn.Module):
+    """The `clip` package's CLIP for ViT-B/32, written from its state dict layout: image tower
+    as OpenAIVisual, text tower 12 x 512 with a causal mask, pooled at the highest token id."""
+
+    def __init__(self, vocab=49408, ctx=77, width=512, layers=12, heads=8, embed=512):
+        super().__init__()
+        self.visual = OpenAIVisual(out=embed)
+        self.transformer = OpenAITransformer(width, layers, heads)
+        self.token_embedding = nn.Embedding(vocab, width)
+        self.positional_embedding = nn.Parameter(torch.randn(ctx, width) * 0.01)
+        self.ln_final = nn.LayerNorm(width)
+        self.text_projection = nn.Parameter(torch.randn(width, embed) * width ** -0.5)
+        self.logit_scale = nn.Parameter(torch.tensor(math.log(1 / 0.07)))
+        self.register_buffer("causal", torch.full((ctx, ctx), float("-inf")).triu(1), persistent=False)
+
+    def encode_image(self, x):
+        return self.visual(x)
+
+    def encode_text(self, ids):
+        x = self.token_embedding(ids) + self.positional_embedding
+        for blk in self.transformer.resblocks:
+            x = blk(x, add_mask=self.causal)
+        x = self.ln_final(x)
+        return x[torch.arange(x.shape[0]), ids.argmax(dim=-1)] @ self.text_projection
+
+
+OPENAI_CLIP_PREFIXES = ("net.module.rgb_encoder.model.", "net.rgb_encoder.model.", "rgb_encoder.model.", "")
+# the `clip` package's TorchScript archive keeps these three as tensors; build_model drops them
+OPENAI_IGNORED = (lambda k: k in ("input_resolution", "context_length", "vocab_size"),)
+
+
+def _block_map(src, dst):
+    """(OpenAI resblock key suffix -> transformers CLIPEncoderLayer key suffix), q/k/v split apart."""
+    return [(f"{src}.attn.out_proj.{p}", f"{dst}.self_attn.out_proj.{p}") for p in ("weight", "bias")] + \
+        [(f"{src}.ln_1.{p}", f"{dst}.layer_norm1.{p}") for p in ("weight", "bias")] + \
+        [(f"{src}.ln_2.{p}", f"{dst}.layer_norm2.{p}") for p in ("weight", "bias")] + \
+        [(f"{src}.mlp.c_fc.{p}", f"{dst}.mlp.fc1.{p}") for p in ("weight", "bias")] + \
+        [(f"{src}.mlp.c_proj.{p}", f"{dst}.mlp.fc2.{p}") for p in ("weight", "bias")]
+
+
+def openai_to_hf_clip(sd, layers=12):
+    """An OpenAI-layout CLIP state dict (checked against OpenAIClip first) -> transformers
+    CLIPModel keys: in_proj packs q, k, v (torch's MultiheadAttention order); projections are
+    stored transposed (x @ proj) where transformers uses Linear weights (x @ W.T)."""
+    hf = {"logit_scale": sd["logit_scale"],
+          "text_model.embeddings.token_embedding.weight": sd["token_embedding.weight"],
+          "text_model.embeddings.position_embedding.weight": sd["positional_embedding"],
+          "text_model.final_layer_norm.weight": sd["ln_final.weight"],
+          "text_model.final_layer_norm.bias": sd["ln_final.bias"],
+          "text_projection.weight": sd["text_projection"].t().contiguous(),
+          "vision_model.embeddings.class_embedding": sd["visual.class_embedding"],
+          "vision_model.embeddings.patch_embedding.weight": sd["visual.conv1.weight"],
+          "vision_model.embeddings.position_embedding.weight": sd["visual.positional_embedding"],
+          "vision_model.pre_layrnorm.weight": sd["visual.ln_pre.weight"],
+          "vision_model.pre_layrnorm.bias": sd["visual.ln_pre.bias"],
+          "vision_model.post_layernorm.weight": sd["visual.ln_post.weight"],
+          "vision_model.post_layernorm.bias": sd["visual.ln_post.bias"],
+          "visual_projection.weight": sd["visual.proj"].t().contiguous()}
+    for tower_src, tower_dst in (("transformer", "text_model"), ("visual.transformer", "vision_model")):
+        for i in range(layers):
+            src, dst = f"{tower_src}.resblocks.{i}", f"{tower_dst}.encoder.layers.{i}"
+            for a, b in _block_map(src, dst):
+                hf[b] = sd[a]
+            for p in ("weight", "bias"):
+                q, k, v = sd[f"{src}.attn.in_proj_{p}"].chunk(3, dim=0)
+                for name, t in (("q", q), ("k", k), ("v", v)):
+                    hf[f"{dst}.self_attn.{name}_proj.{p}"] = t.contiguous()
+    return hf
+
+
+def hf_to_openai_clip(hf, layers=12):
+    """The inverse of openai_to_hf_clip (make_fake_checkpoints.py writes ETPNav's embedded CLIP)."""
+    sd = {"logit_scale": hf["logit_scale"],
+          "token_embedding.weight": hf["text_model.embeddings.token_embedding.weight"],
+          "positional_embedding": hf["text_model.embeddings.position_embedding.weight"],
+          "ln_final.weight": hf["text_model.final_layer_norm.weight"],
+          "ln_final.bias": hf["text_model.final_layer_norm.bias"],
+          "text_projection": hf["text_projection.weight"].t().contiguous(),
+          "visual.class_embedding": hf["vision_model.embeddings.class_embedding"],
+          "visual.conv1.weight": hf["vision_model.embeddings.patch_embedding.weight"],
+          "visual.positional_embedding": hf["vision_model.embeddings.position_embedding.weight"],
+          "visual.ln_pre.weight": hf["vision_model.pre_layrnorm.weight"],
+          "visual.ln_pre.bias": hf["vision_model.pre_layrnorm.bias"],
+          "visual.ln_post.weight": hf["vision_model.post_layernorm.weight"],
+          "visual.ln_post.bias": hf["vision_model.post_layernorm.bias"],
+          "visual.proj": hf["visual_projection.weight"].t().contiguous()}
+    for tower_src, tower_dst in (("transformer", "text_model"), ("visual.transformer", "vision_model")):
+        for i in range(layers):
+            src, dst = f"{tower_src}.resblocks.{i}", f"{tower_dst}.encoder.layers.{i}"
+            for a, b in _block_map(src, dst):
+                sd[a] = hf[b]
+            for p in ("weight", "bias"):
+                sd[f"{src}.attn.in_proj_{p}"] = torch.cat([hf[f"{dst}.self_attn.{n}_proj.{p}"] for n in "qkv"], 0)
+    return sd
 
 
 # -------------------------------------------------------------------------------------------

@@ -258,7 +258,7 @@ fn export_refuses_bad_checkpoints_and_broken_exports() {
 fn exported_tokenizers_match_their_sources() {
     let rep = report();
     let toks = rep["tokenizers"].as_array().unwrap();
-    assert_eq!(toks.len(), 3, "clip_text, the BERT and the ETPNav text encoders: {toks:?}");
+    assert_eq!(toks.len(), 4, "clip_text (HF and ETPNav's), the BERT and the ETPNav text encoders: {toks:?}");
     for t in toks {
         let onnx = PathBuf::from(t["onnx"].as_str().unwrap());
         let tok = TextTokenizer::for_model(&onnx, t["contract"].as_str().unwrap(), 80).unwrap();
