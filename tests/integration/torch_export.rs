@@ -268,3 +268,24 @@ fn exported_tokenizers_match_their_sources() {
         assert!(!tok.tokens(t["text"].as_str().unwrap()).unwrap().iter().any(|s| s == "[UNK]"));
     }
 }
+
+/// The ETPNav set exported from the one fake ETPNav checkpoint (CLIP, depth encoder, text
+/// encoder, waypoint predictor, panorama encoder, planner) runs the `etpnav` agent end to end.
+#[test]
+fn exported_etpnav_set_runs_the_etpnav_agent() {
+    let models = check_out().join("models/etpnav");
+    let t = tempfile::tempdir().unwrap();
+    let files = vec![crate::support::tiny_data().join("r2r-ce/val_unseen.mcap")];
+    let agent = format!(
+        "name = \"etpnav\"\nmodels = \"{}\"\nwaypoints = \"model\"\nplanner = \"model\"\ncache = true",
+        models.display()
+    );
+    let cfg = crate::support::write_eval_config(t.path(), "etp_exported", &files, &agent, "[metrics]\nmax_steps = 40\n");
+    let (_, recs) = crate::support::eval_run(&cfg, &[]);
+    assert!(!recs.is_empty());
+    for r in &recs {
+        assert!(r.metrics.is_some() && r.excluded.is_none(), "{}: {:?}", r.episode_id, r.excluded);
+        assert_eq!(r.agent["waypoints"], "model", "{}", r.episode_id);
+        assert!(!r.agent["steps"].as_array().unwrap().is_empty(), "{}: no planning step", r.episode_id);
+    }
+}
