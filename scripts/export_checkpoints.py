@@ -64,10 +64,17 @@ Export hazards handled here:
 Each file gets the vln.* metadata and, for text models, the checkpoint's own tokenizer.json.
 
 What was checked (scripts/check_exports.py, tests/integration/torch_export.rs): every layout
-above, with random-init weights in the published file layouts (scripts/make_fake_checkpoints.py),
-exported with torch 2.15.0 / transformers 5.27.1 and run through vln (`Model::load` +
-`Model::run`) against PyTorch; docs/models.md lists the measured differences. No released
-weights were available, so no trained checkpoint has been run through this script.
+above except --task rxr, with seeded random-init weights in the published file layouts
+(scripts/make_fake_checkpoints.py), exported with torch 2.15.0 / transformers 5.27.1 and run
+through vln (`Model::load` + `Model::run`); max abs difference from PyTorch (float64 run; the
+float32 run in brackets) over two sizes of every axis:
+  clip_image 1.4e-6 (1.9e-6), clip_text 2.4e-6 (2.7e-6)                    HF folder
+  clip_image 2.0e-6 (1.9e-6), clip_text 2.3e-6 (2.6e-6)                    --openai, from the ETPNav ckpt
+  text_encoder 2.2e-6 (3.5e-6)                                             bert, 9 layers
+  depth_encoder 1.3e-5 (7.6e-5) DD-PPO .pth, 1.3e-5 (4.3e-5) ETPNav ckpt
+  text_encoder 1.9e-6 (2.6e-6), panorama_encoder 1.4e-6 (1.4e-6), planner 8.3e-7 (7.2e-7),
+  waypoint_predictor 4.8e-7 (6.0e-7)                                       etpnav
+No released weights were available: no trained checkpoint has been run through this script.
 """
 import argparse
 import copy

@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-bash scripts/setup.sh
+bash scripts/setup.sh --torch  # .venv-torch too: tests/integration/torch_export.rs needs it
 
 printf '\n== cargo test\n'
 cargo test --release
