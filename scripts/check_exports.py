@@ -116,6 +116,23 @@ def renamed_output_check(out):
     return {"case": "renamed_output", "refused": bool(problems), "message": "; ".join(problems), "files_left": []}
 
 
+def legacy_bert_names_check(bert_dir):
+    """bert-base-uncased's own file names LayerNorm parameters gamma/beta under `bert.`; the
+    exporter's reading of a BERT folder must accept that layout (strict check included)."""
+    import transformers as tr
+    state, _ = E.T.read_safetensors_or_bin(bert_dir)
+    legacy = {}
+    for k, v in state.items():
+        if ".LayerNorm." in k:
+            k = k.replace("LayerNorm.weight", "LayerNorm.gamma").replace("LayerNorm.bias", "LayerNorm.beta")
+        legacy[k] = v
+    assert any(k.endswith(".gamma") for k in legacy)
+    bert = tr.BertModel(E.T.eager(tr.BertConfig.from_pretrained(str(bert_dir))), add_pooling_layer=False)
+    ignored = E.HF_IGNORED + (lambda k: k.startswith("cls.") or k.startswith("pooler."),)
+    E.T.load_strict(bert, E.bert_state(legacy), "legacy names", "transformers BertModel", ignored)
+    print("check_exports: a BERT file with gamma/beta LayerNorm names loads")
+
+
 # -------------------------------------------------------------------------------------------
 def source_ids(kind, src):
     import tokenizers
@@ -184,6 +201,7 @@ def main():
         print(f"check_exports: bad checkpoint `{name}`: exit {p.returncode}, files left: {left}")
 
     tamper = tamper_checks(out / "tampered") + [renamed_output_check(out / "tampered")]
+    legacy_bert_names_check(paths["bert_hf"])
 
     toks = []
     for m in modules:
