@@ -140,7 +140,7 @@ fn exported_checkpoints_match_pytorch_through_vln() {
         let set = m["set"].as_str().unwrap();
         let file = onnx.file_name().unwrap().to_string_lossy().into_owned();
         for (name, (d, d32)) in worst {
-            if !(d <= TOL) {
+            if d.is_nan() || d > TOL {
                 failures.push(format!("{set}/{file} {name}: {d:e}"));
             }
             rows.push(format!("| {set} | {file} | {} | {name} | {d:.2e} | {d32:.2e} |", model.contract.name));
