@@ -9,4 +9,5 @@ mod metrics;
 mod models;
 mod pipelines;
 mod tables;
+mod torch_export;
 mod trust;
