@@ -36,9 +36,98 @@ pub enum Command {
     /// Score a config's waypoint predictor at lattice positions along the ground-truth paths
     /// (|Delta|, %Open, d_C, d_H as in FILD-Nav Table 3).
     Waypoints(WaypointsArgs),
+    /// Record training data for the trained model set (docs/training.md).
+    #[command(subcommand, name = "train-data")]
+    TrainData(TrainDataCommand),
     /// Write the JSON schemas of the results files (run.json, episodes.jsonl records,
     /// summary.json, baselines, ablation.json), or check that they are current.
     Schemas(SchemasArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TrainDataCommand {
+    /// Panoramas of a plan's scenes with per-pixel labels (encoder pretraining).
+    Views {
+        /// The synth plan that made the scenes (rebuilds their layouts for the labels).
+        #[arg(long)]
+        plan: PathBuf,
+        /// Where the plan's captures are.
+        #[arg(long)]
+        scenes: PathBuf,
+        /// Only the scenes of these splits, as dataset/split (default: all).
+        #[arg(long, value_delimiter = ',')]
+        splits: Vec<String>,
+        #[arg(long, default_value_t = 8)]
+        per_scene: usize,
+        #[arg(long, default_value_t = 64)]
+        per_shard: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value = "views")]
+        prefix: String,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Frozen-encoder features of panoramas with ground-truth waypoints (waypoint predictors).
+    Waypoints {
+        #[arg(long)]
+        plan: PathBuf,
+        #[arg(long)]
+        scenes: PathBuf,
+        /// The model folder with the frozen depth_encoder and dinov2.
+        #[arg(long)]
+        models: PathBuf,
+        #[arg(long, value_delimiter = ',')]
+        splits: Vec<String>,
+        #[arg(long, default_value_t = 100)]
+        per_scene: usize,
+        #[arg(long, default_value_t = 2000)]
+        per_shard: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value = "waypoints")]
+        prefix: String,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Planning steps of training episodes under the oracle or a DAgger policy (planners).
+    Steps {
+        /// An episodes file (one split).
+        #[arg(long)]
+        episodes: PathBuf,
+        /// Where its captures are (default: <episodes dir>/../scenes).
+        #[arg(long)]
+        scenes: Option<PathBuf>,
+        /// The model folder: frozen encoders, the trained waypoint predictor, and for DAgger the
+        /// text encoder, panorama encoder and planner.
+        #[arg(long)]
+        models: PathBuf,
+        /// oracle (teacher forcing) or dagger.
+        #[arg(long, default_value = "oracle")]
+        policy: String,
+        /// DAgger: probability that a step executes the oracle's decision.
+        #[arg(long, default_value_t = 0.5)]
+        beta: f64,
+        #[arg(long)]
+        limit: Option<usize>,
+        #[arg(long, default_value_t = 400)]
+        per_shard: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The oracle planner's stop distance, metres.
+        #[arg(long, default_value_t = 1.5)]
+        stop_distance: f64,
+        #[arg(long, default_value = "steps")]
+        prefix: String,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        threads: Option<usize>,
+    },
 }
 
 #[derive(Debug, Args)]

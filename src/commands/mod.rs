@@ -35,6 +35,7 @@ mod progress;
 mod regress;
 mod synth;
 mod table;
+mod train_data;
 mod waypoints;
 
 use crate::cli::{Cli, Command};
@@ -102,6 +103,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Ablate(args) => ablate::ablate(args),
         Command::Waypoints(args) => waypoints::waypoints(args),
         Command::Schemas(args) => schemas(args),
+        Command::TrainData(cmd) => train_data::train_data(cmd),
     }
 }
 

@@ -161,7 +161,11 @@ impl WaypointStage for TargetOracle {
 
 /// CWP's targets at `here` (see the module doc).
 pub fn target_waypoints(capture: &SceneCapture, env: &ReplayEnv, here: Point3, heading: f64) -> Vec<[f64; 2]> {
-    let map = env.map();
+    targets_on_map(capture, env.map(), here, heading)
+}
+
+/// CWP's targets at `here` on one floor's map, as world (x, z).
+pub fn targets_on_map(capture: &SceneCapture, map: &crate::nav::NavMap, here: Point3, heading: f64) -> Vec<[f64; 2]> {
     let h = [here[0], here[2]];
     let mut best: BTreeMap<usize, (f64, [f64; 2])> = BTreeMap::new();
     for vp in &capture.header.graph.viewpoints {

@@ -52,6 +52,13 @@ impl Default for GenerateOptions {
     }
 }
 
+/// Every object class the generator places, in the order training labels number them (and
+/// scripts/models_vocab.py lists them).
+pub const CLASSES: [&str; 23] = [
+    "bed", "pillow", "wardrobe", "nightstand", "lamp", "sofa", "coffee table", "tv", "tv stand", "armchair", "plant", "fridge", "counter", "sink", "stove", "dining table", "chair", "toilet",
+    "bathtub", "desk", "bookshelf", "cabinet", "picture",
+];
+
 /// The named palette objects are coloured from.
 pub const PALETTE: [(&str, [f32; 3]); 11] = [
     ("red", [0.80, 0.12, 0.12]),
@@ -1104,5 +1111,15 @@ mod tests {
         let o = GenerateOptions { width: [3.0, 1.0], depth: [0.0, 0.0], rooms: [9, 1], door_width: [2.0, 0.1], extra_door_prob: 7.0, ..Default::default() };
         let l = generate_layout("w", 1, &o);
         assert!(!l.rooms.is_empty());
+    }
+
+    #[test]
+    fn every_placed_class_is_listed() {
+        for seed in 0..20 {
+            let l = generate_layout("c", seed, &GenerateOptions::default());
+            for o in &l.objects {
+                assert!(CLASSES.contains(&o.class.as_str()), "{}", o.class);
+            }
+        }
     }
 }

@@ -30,6 +30,9 @@ pub enum RoomKind {
 }
 
 impl RoomKind {
+    /// Every kind, in the order training labels number them.
+    pub const ALL: [RoomKind; 7] = [RoomKind::Bedroom, RoomKind::Kitchen, RoomKind::LivingRoom, RoomKind::Bathroom, RoomKind::Hallway, RoomKind::Office, RoomKind::DiningRoom];
+
     /// The room's name as instructions say it ("living room").
     pub fn phrase(self) -> &'static str {
         match self {

@@ -40,6 +40,19 @@ struct RoomPaint {
     floor: [f32; 3],
     wall: [f32; 3],
     tiles: bool,
+    /// Index into `RoomKind::ALL` (training labels).
+    kind: u8,
+}
+
+/// What one ray sees, as training labels (`vln train-data views`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelLabel {
+    /// 0 floor, wall, ceiling or doorway; 1 + i the object class `CLASSES[i]`; 255 nothing.
+    pub class: u8,
+    /// 1 + i the object colour `PALETTE[i]`; 0 where no object is seen.
+    pub colour: u8,
+    /// Index into `RoomKind::ALL` of the room the seen point lies in; 255 outside every room.
+    pub room: u8,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -78,6 +91,8 @@ pub struct RenderScene {
     /// bounds are hit, which spares chairs and tables most of their legs).
     nodes: Vec<Node>,
     rooms: Vec<RoomPaint>,
+    /// (class, colour) label of each box, as `PixelLabel` codes them.
+    labels: Vec<(u8, u8)>,
     floor_y: f32,
     ceil_y: f32,
     bmin: [f32; 2],
@@ -115,14 +130,18 @@ impl RenderScene {
             if e[0] >= e[1] && e[0] >= e[2] { 0 } else if e[1] >= e[2] { 1 } else { 2 }
         };
         let mut nodes = Vec::new();
+        let mut labels = Vec::new();
         for w in &layout.walls {
             let b = to_f32(w);
             nodes.push(Node { bounds: b, first: boxes.len() as u32, count: 1 });
             mats.push(Material { rgb: REVEAL_WALL, tex: Tex::Plain, wall: true, seed: 0, grain: grain(&b) });
             boxes.push(b);
+            labels.push((0, 0));
         }
         for o in &layout.objects {
             let tex = class_tex(&o.class);
+            let class = super::generate::CLASSES.iter().position(|c| *c == o.class).map_or(0, |i| i as u8 + 1);
+            let colour = super::generate::PALETTE.iter().position(|(n, _)| *n == o.colour.name).map_or(0, |i| i as u8 + 1);
             let n = o.parts.len();
             if n == 0 {
                 continue;
@@ -139,6 +158,7 @@ impl RenderScene {
                 let seed = (o.id as u32).wrapping_mul(0x9e37_79b9) ^ (k as u32).wrapping_mul(0x85eb_ca6b);
                 mats.push(Material { rgb, tex, wall: false, seed, grain: grain(&b) });
                 boxes.push(b);
+                labels.push((class, colour));
             }
         }
         let rooms = layout
@@ -150,6 +170,7 @@ impl RenderScene {
                 floor: r.floor_rgb,
                 wall: r.wall_rgb,
                 tiles: matches!(r.kind, RoomKind::Kitchen | RoomKind::Bathroom),
+                kind: RoomKind::ALL.iter().position(|k| *k == r.kind).unwrap_or(0) as u8,
             })
             .collect();
 
@@ -198,6 +219,7 @@ impl RenderScene {
             mats,
             nodes,
             rooms,
+            labels,
             floor_y: layout.floor_y as f32,
             ceil_y: (layout.floor_y + layout.ceiling_height) as f32,
             bmin: [layout.bounds_min[0] as f32, layout.bounds_min[1] as f32],
@@ -402,6 +424,34 @@ impl RenderScene {
                 depth(i, Some(h.t));
             }
         }
+    }
+
+    /// Labels of a pinhole view (Habitat camera at `heading`, horizontal FOV `hfov` radians):
+    /// one `PixelLabel` per pixel centre, row-major.
+    pub fn label_pinhole(&self, eye: [f64; 3], heading: f64, hfov: f64, width: u32, height: u32) -> Vec<PixelLabel> {
+        let rot = yaw(heading);
+        let e = eye.map(|c| c as f32);
+        let mut out = Vec::with_capacity(width as usize * height as usize);
+        for v in 0..height {
+            for u in 0..width {
+                let r = rot * pixel_ray(u, v, width, height, hfov);
+                let d = [r.x as f32, r.y as f32, r.z as f32];
+                let h = self.trace(e, d);
+                let p = [e[0] + d[0] * h.t, e[2] + d[2] * h.t];
+                let room = |x: f32, z: f32| self.room_at(x, z).map_or(255, |r| r.kind);
+                out.push(match h.id {
+                    NONE => PixelLabel { class: 255, colour: 0, room: 255 },
+                    FLOOR | CEILING => PixelLabel { class: 0, colour: 0, room: room(p[0], p[1]) },
+                    id => {
+                        let (class, colour) = self.labels[id as usize];
+                        // A wall belongs to the room on the side it is seen from.
+                        let back = if class == 0 { 0.06 } else { 0.0 };
+                        PixelLabel { class, colour, room: room(p[0] - d[0] * back, p[1] - d[2] * back) }
+                    }
+                });
+            }
+        }
+        out
     }
 
     /// One cube face: RGB and z-depth in millimetres (0 where nothing is hit).

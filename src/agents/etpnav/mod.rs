@@ -315,8 +315,42 @@ pub struct EtpnavAgent {
     pub pipeline: Arc<Pipeline>,
 }
 
+/// What a planning step looked like, for a [`StepObserver`] (the training-data recorder).
+pub struct ObservedStep<'s, 'e, 'a> {
+    pub env: &'e ReplayEnv<'a>,
+    pub pano: &'s mut Panorama,
+    pub cache: &'s FeatureCache,
+    /// 0-based planning step.
+    pub step: usize,
+    /// The node the map update connected the new node to.
+    pub prev: Option<usize>,
+    /// The visited node added at this step.
+    pub current: usize,
+    pub waypoints: &'s [waypoints::Waypoint],
+    /// The map after this step's update, and the planner's entries.
+    pub map: &'s TopoMap,
+    pub entries: &'s [Entry],
+    pub plan: &'s planner::PlanOutput,
+    pub decision: Decision,
+    /// The planning-step limit (ETPNav's max_traj_len).
+    pub max_len: usize,
+}
+
+/// Watches every planning step of an episode and may replace the decision the planner made
+/// (DAgger executes the teacher's with some probability).
+pub trait StepObserver {
+    fn step(&mut self, obs: ObservedStep<'_, '_, '_>, ctx: &EpisodeContext) -> Result<Option<Decision>, AgentError>;
+}
+
 impl Agent for EtpnavAgent {
     fn run(&mut self, env: &mut ReplayEnv, ctx: &EpisodeContext) -> Result<serde_json::Value, AgentError> {
+        self.run_observed(env, ctx, None)
+    }
+}
+
+impl EtpnavAgent {
+    /// The episode loop, with an observer of every planning step.
+    pub fn run_observed(&mut self, env: &mut ReplayEnv, ctx: &EpisodeContext, mut observer: Option<&mut dyn StepObserver>) -> Result<serde_json::Value, AgentError> {
         let p = &*self.pipeline;
         let profile = env.profile().clone();
         let rxr = profile.name.starts_with("rxr");
@@ -351,7 +385,13 @@ impl Agent for EtpnavAgent {
             let plan = planner.plan(&input, ctx)?;
             p.timings.add(Stage::Planner, t_plan.elapsed());
             map.nodes[cur].stop_score = Some(plan.stop_score);
-            let decision = decide(&map, &entries, &plan, stepk, max_len);
+            let mut decision = decide(&map, &entries, &plan, stepk, max_len);
+            if let Some(o) = observer.as_deref_mut() {
+                let obs = ObservedStep { env, pano: &mut pano, cache: &p.cache, step: stepk, prev, current: cur, waypoints: &wps, map: &map, entries: &entries, plan: &plan, decision, max_len };
+                if let Some(d) = o.step(obs, ctx)? {
+                    decision = d;
+                }
+            }
             let mut st = trace::step_trace(stepk, cur, pose.position, pose.heading, &wps, &localised, &map, plan.stop_score, &decision);
             let t_ctl = Instant::now();
             let before = env.steps();

@@ -192,6 +192,32 @@ pub struct PanoramaNodeEncoder {
     pub panorama: Arc<Model>,
 }
 
+/// One token of the panorama encoder's input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PanoToken {
+    /// The view it shows, counter-clockwise from straight ahead.
+    pub view_cc: usize,
+    pub angle: [f32; 4],
+    /// 1 candidate (a waypoint in that view), 2 another view.
+    pub nav_type: i64,
+}
+
+/// ETPNav's token order: one candidate token per waypoint (the view it falls in, with the
+/// waypoint's clockwise angle), then every view without a candidate (counter-clockwise, angle
+/// (1 - j/12) x 2 pi clockwise). Token k < waypoints.len() is waypoint k's.
+pub fn panorama_tokens(wps: &[Waypoint]) -> Vec<PanoToken> {
+    let mut out = Vec::with_capacity(wps.len() + NUM_VIEWS);
+    let mut has_cand = [false; NUM_VIEWS];
+    for w in wps {
+        has_cand[w.view_cc] = true;
+        out.push(PanoToken { view_cc: w.view_cc, angle: angle_feature(w.angle_cw), nav_type: 1 });
+    }
+    for (j, _) in has_cand.iter().enumerate().filter(|(_, c)| !**c) {
+        out.push(PanoToken { view_cc: j, angle: angle_feature((1.0 - j as f64 / NUM_VIEWS as f64) * TAU), nav_type: 2 });
+    }
+    out
+}
+
 /// (sin, cos) of a clockwise heading and of elevation 0 (ETPNav's angle_feature_torch).
 pub fn angle_feature(cw: f64) -> [f32; 4] {
     [cw.sin() as f32, cw.cos() as f32, 0.0, 1.0]
@@ -210,27 +236,16 @@ impl NodeEncoderStage for PanoramaNodeEncoder {
         // the planner's counter-clockwise order
         let rgb = cw_to_cc(&rgb_cw);
         let depth: Vec<Vec<f32>> = cw_to_cc(&depth_cw).iter().map(|f| spatial_mean(f)).collect();
+        let tokens = panorama_tokens(wps);
         let mut r: Vec<f32> = Vec::new();
         let mut d: Vec<f32> = Vec::new();
         let mut a: Vec<f32> = Vec::new();
         let mut types: Vec<i64> = Vec::new();
-        let mut has_cand = [false; NUM_VIEWS];
-        for w in wps {
-            let v = w.view_cc;
-            has_cand[v] = true;
-            r.extend_from_slice(rgb[v].as_f32().unwrap_or(&[]));
-            d.extend_from_slice(&depth[v]);
-            a.extend_from_slice(&angle_feature(w.angle_cw));
-            types.push(1);
-        }
-        for j in 0..NUM_VIEWS {
-            if has_cand[j] {
-                continue;
-            }
-            r.extend_from_slice(rgb[j].as_f32().unwrap_or(&[]));
-            d.extend_from_slice(&depth[j]);
-            a.extend_from_slice(&angle_feature((1.0 - j as f64 / NUM_VIEWS as f64) * TAU));
-            types.push(2);
+        for tok in &tokens {
+            r.extend_from_slice(rgb[tok.view_cc].as_f32().unwrap_or(&[]));
+            d.extend_from_slice(&depth[tok.view_cc]);
+            a.extend_from_slice(&tok.angle);
+            types.push(tok.nav_type);
         }
         let l = types.len();
         let rd = r.len() / l.max(1);

@@ -10,13 +10,13 @@
 //! `FildAgent` opens the state before the episode loop and closes it after.
 
 use super::landmarks::{panorama_feature, CorrectedLandmarks, InstructionLandmarks, LandmarkParams, LandmarkTracker};
-use crate::agents::etpnav::observe::{model_err, ViewEncoder};
+use crate::agents::etpnav::observe::{model_err, Panorama, ViewEncoder};
 use crate::agents::etpnav::stages::StepCtx;
 use crate::agents::etpnav::{Stage, Timings};
 use crate::agents::AgentError;
 use crate::env::ReplayEnv;
 use crate::format::episodes::Episode;
-use crate::models::{Model, Tensor, TextTokenizer};
+use crate::models::{FeatureCache, Model, Tensor, TextTokenizer};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -158,10 +158,15 @@ impl LandmarkScorer {
 
     /// One planning step: Eq. 2 advances the tracker, then Eq. 3-6 on this panorama.
     pub fn step(&self, step: &mut StepCtx, episode: &Episode) -> Result<Arc<CorrectedLandmarks>, AgentError> {
-        let key = episode_key(step.env);
+        self.step_on(step.env, step.pano, step.cache, episode)
+    }
+
+    /// [`LandmarkScorer::step`] for a caller that holds the pieces of a step, not a `StepCtx`.
+    pub fn step_on(&self, env: &ReplayEnv, pano: &mut Panorama, cache: &FeatureCache, episode: &Episode) -> Result<Arc<CorrectedLandmarks>, AgentError> {
+        let key = episode_key(env);
         let t0 = Instant::now();
-        let views = step.pano.features(step.env, &self.clip_image, step.cache)?;
-        step.timings.add(Stage::Encoders, t0.elapsed());
+        let views = pano.features(env, &self.clip_image, cache)?;
+        self.timings.add(Stage::Encoders, t0.elapsed());
         let t1 = Instant::now();
         let mut flat = Vec::with_capacity(views.len() * CLIP_DIM);
         for v in &views {
@@ -190,7 +195,7 @@ impl LandmarkScorer {
             Err(e) => Err(e),
         };
         self.states.lock().map_err(|_| err("landmark states poisoned"))?.insert(key, st);
-        step.timings.add(Stage::Waypoints, t1.elapsed());
+        self.timings.add(Stage::Waypoints, t1.elapsed());
         out
     }
 
