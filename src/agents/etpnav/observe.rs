@@ -51,6 +51,10 @@ pub struct Panorama {
     /// Heading of view 0 (the bucket's heading), radians.
     pub heading: f64,
     features: BTreeMap<String, Vec<Feature>>,
+    /// The node's decoded cube and the RGB views rendered from it, kept for the step: several
+    /// encoders read the same views (CLIP, DINOv2, the segmentation network).
+    cube: Option<Arc<crate::format::cubemap::CubeFaces>>,
+    rgb_views: BTreeMap<i32, Arc<crate::format::cubemap::PinholeView>>,
 }
 
 impl Panorama {
@@ -60,7 +64,7 @@ impl Panorama {
         let h = env.pose().heading.to_degrees();
         let bucket = ((h / bucket_deg).round() as i32).rem_euclid(buckets_per_turn);
         let heading = wrap_angle((bucket as f64 * bucket_deg).to_radians());
-        Ok(Panorama { scene: env.capture().scene_id().into(), node, bucket, buckets_per_turn, heading, features: BTreeMap::new() })
+        Ok(Panorama { scene: env.capture().scene_id().into(), node, bucket, buckets_per_turn, heading, features: BTreeMap::new(), cube: None, rgb_views: BTreeMap::new() })
     }
 
     /// Heading bucket of clockwise view i.
@@ -83,13 +87,18 @@ impl Panorama {
         let profile: SensorProfile = env.profile().clone();
         let bpt = self.buckets_per_turn;
         let node = self.node;
+        let (cube_slot, rgb_views) = (&mut self.cube, &mut self.rgb_views);
         let feats = cache
             .get_or_compute(&keys, |miss| {
-                let cube = capture.cube(node).map_err(|e| ModelError::Invalid(e.to_string()))?;
+                let cube = match cube_slot {
+                    Some(c) => c.clone(),
+                    None => cube_slot.insert(Arc::new(capture.cube(node).map_err(|e| ModelError::Invalid(e.to_string()))?)).clone(),
+                };
                 let heading = |k: &FeatureKey| wrap_angle(k.heading as f64 * std::f64::consts::TAU / bpt as f64);
                 let batch = match enc.input {
                     ViewInput::ClipRgb | ViewInput::ImagenetRgb => {
-                        let views: Vec<_> = miss.iter().map(|k| capture.view_from_cube(&cube, heading(k), Channels::Rgb)).collect();
+                        let views: Vec<Arc<crate::format::cubemap::PinholeView>> =
+                            miss.iter().map(|k| rgb_views.entry(k.heading).or_insert_with(|| Arc::new(capture.view_from_cube(&cube, heading(k), Channels::Rgb))).clone()).collect();
                         let refs: Vec<(&[u8], usize, usize)> = views.iter().map(|v| (&v.rgb[..], v.width as usize, v.height as usize)).collect();
                         if enc.input == ViewInput::ClipRgb {
                             preprocess::clip_image_batch(&refs)?
