@@ -96,14 +96,17 @@ try:
     import torch
     from torch import nn
     import torch_layouts as T
+    import models_vocab as V
+    from vlntrain import models as VM
 except ImportError as e:  # pragma: no cover - a clear message instead of a traceback
     sys.exit(f"export_checkpoints: {e.name} is missing: run `bash scripts/setup.sh --torch` and use .venv-torch/bin/python")
 
 TOL = 1e-4
 CLIP_CTX = 77
 
-# The contracts this script exports to: a copy of src/models/contract.rs for these seven
-# (tests/integration/torch_export.rs checks that the two agree).
+# The contracts this script exports to: a copy of src/models/contract.rs, all fourteen
+# (tests/integration/torch_export.rs checks that the two agree). An input spec with a fourth
+# element "optional" may be absent from a file (an ablation variant that does not use it).
 CONTRACTS = {
     "clip_image": ([("rgb", "f32", ["N", 3, 224, 224])], [("image_features", "f32", ["N", 512])]),
     "clip_text": ([("input_ids", "i64", ["N", 77])], [("text_features", "f32", ["N", 512])]),
@@ -119,10 +122,46 @@ CONTRACTS = {
                  ("gmap_pos_fts", "f32", ["B", "N", 7]), ("gmap_masks", "i64", ["B", "N"]),
                  ("gmap_visited_masks", "i64", ["B", "N"]), ("gmap_pair_dists", "f32", ["B", "N", "N"])],
                 [("logits", "f32", ["B", "N"])]),
+    "semantic_encoder": ([("rgb", "f32", ["N", 3, 224, 224])], [("semantic_features", "f32", ["N", 64, 14, 14])]),
+    "mvtopo_fusion": ([("rgb", "f32", ["N", 512]), ("depth", "f32", ["N", 128, 4, 4]),
+                       ("semantic", "f32", ["N", 64, 14, 14], "optional")],
+                      [("visual", "f32", ["N", 768])]),
+    "mvtopo_panorama_encoder": ([("visual", "f32", ["B", "L", 768]), ("angle", "f32", ["B", "L", 4]),
+                                 ("nav_types", "i64", ["B", "L"]), ("lengths", "i64", ["B"])],
+                                [("pano_embeds", "f32", ["B", "L", 768])]),
+    "dinov2": ([("rgb", "f32", ["N", 3, 224, 224])], [("image_features", "f32", ["N", 768])]),
+    "landmark_scorer": ([("text_features", "f32", ["B", 512]), ("image_features", "f32", ["B", 512]),
+                         ("landmark_features", "f32", ["B", "K", 512])],
+                        [("state_features", "f32", ["B", 512]), ("scores", "f32", ["B", "K"])]),
+    "fild_waypoint_predictor": ([("rgb", "f32", ["B", 12, 768]), ("depth_features", "f32", ["B", 12, 128, 4, 4]),
+                                 ("landmark", "f32", ["B", 12, 512], "optional")],
+                                [("logits", "f32", ["B", 120, 12])]),
+    "fild_planner": ([("txt_embeds", "f32", ["B", "T", 768]), ("txt_masks", "i64", ["B", "T"]),
+                      ("gmap_step_ids", "i64", ["B", "N"]), ("gmap_img_embeds", "f32", ["B", "N", 768]),
+                      ("gmap_pos_fts", "f32", ["B", "N", 7]), ("gmap_masks", "i64", ["B", "N"]),
+                      ("gmap_visited_masks", "i64", ["B", "N"]), ("gmap_pair_dists", "f32", ["B", "N", "N"]),
+                      ("gmap_landmark_fts", "f32", ["B", "N", 512])],
+                     [("logits", "f32", ["B", "N"])]),
 }
+# the contracts whose `logits` are -inf exactly at visited and padded nodes (Contract::masks_logits)
+MASKED_LOGITS = ("planner", "fild_planner")
 ONNX_DTYPES = {"f32": onnx.TensorProto.FLOAT, "i64": onnx.TensorProto.INT64}
-# two sizes of every symbol (G: the planner's N, graph nodes); the first is also the tracing size
-SIZES = [{"N": 2, "B": 2, "T": 9, "L": 7, "G": 5}, {"N": 3, "B": 3, "T": 14, "L": 12, "G": 9}]
+# two sizes of every symbol (G: the planners' N, graph nodes); the first is also the tracing size
+SIZES = [{"N": 2, "B": 2, "T": 9, "L": 7, "G": 5, "K": 3}, {"N": 3, "B": 3, "T": 14, "L": 12, "G": 9, "K": 6}]
+
+
+def is_optional(spec):
+    return len(spec) > 3 and spec[3] == "optional"
+
+
+def contract_inputs(contract, present=None):
+    """The input specs of an export: the required ones, and the optional ones in `present`."""
+    ins = CONTRACTS[contract][0]
+    present = set(present or ())
+    unknown = present - {s[0] for s in ins if is_optional(s)}
+    if unknown:
+        raise ExportRefused(f"{contract}: {sorted(unknown)} are not optional inputs of the contract")
+    return [s for s in ins if not is_optional(s) or s[0] in present]
 
 
 class ExportRefused(Exception):
@@ -148,8 +187,11 @@ def contract_problems(model, contract):
     graph_ins = {v.name: v for v in model.graph.input if v.name not in inits}
     graph_outs = {v.name: v for v in model.graph.output}
     for kind, specs, have in (("input", ins, graph_ins), ("output", outs, graph_outs)):
-        for name, dtype, dims in specs:
+        for spec in specs:
+            name, dtype, dims = spec[:3]
             v = have.get(name)
+            if v is None and is_optional(spec):
+                continue  # an ablation variant without this input
             if v is None:
                 problems.append(f"{kind} `{name}` missing (the file has {', '.join(have) or 'none'})")
                 continue
@@ -201,13 +243,28 @@ def max_abs_diff(ref, got):
     return float(np.max(np.abs(ref[fin].astype(np.float64) - got[fin]), initial=0.0))
 
 
-def export(module, contract, path, make_inputs, variant="", meta=None, reference=None, record=False, sizes=None):
+def masked_logits_problems(logits, masks, visited):
+    """A planner's `logits` must be -inf exactly where a node is visited or padding and finite
+    everywhere else (vln refuses any other non-finite output)."""
+    bad = (visited != 0) | (masks == 0)
+    problems = []
+    if not np.all(np.isneginf(logits[bad])):
+        problems.append(f"{int(np.sum(~np.isneginf(logits[bad])))} visited/padded entries are not -inf")
+    if not np.all(np.isfinite(logits[~bad])):
+        problems.append(f"{int(np.sum(~np.isfinite(logits[~bad])))} other entries are not finite")
+    return problems
+
+
+def export(module, contract, path, make_inputs, variant="", meta=None, reference=None, record=False, sizes=None,
+           optional=()):
     """Export `module` to `path` under `contract`: trace at the first size, check the file
     against the contract, run it in onnxruntime at every size against PyTorch (and, where
-    given, `reference`: the original computation the wrapper stands for), then rename."""
-    ins, outs = CONTRACTS[contract]
+    given, `reference`: the original computation the wrapper stands for), then rename.
+    `optional`: the contract's optional inputs this export has (its forward takes them, in
+    contract order, after the required ones); `make_inputs` makes exactly those inputs."""
+    ins, outs = contract_inputs(contract, optional), CONTRACTS[contract][1]
     names_in, names_out = [s[0] for s in ins], [s[0] for s in outs]
-    dynamic = {n: {ax: d for ax, d in enumerate(dims) if isinstance(d, str)} for n, _, dims in ins + outs}
+    dynamic = {n: {ax: d for ax, d in enumerate(dims) if isinstance(d, str)} for n, _, dims, *_ in ins + outs}
     dynamic = {n: d for n, d in dynamic.items() if d}
     sizes = sizes or SIZES
     path = Path(path)
@@ -255,6 +312,16 @@ def export(module, contract, path, make_inputs, variant="", meta=None, reference
                 got = sess.run(names_out, {n: t.numpy() for n, t in zip(names_in, case)})
             except Exception as e:  # noqa: BLE001 - e.g. a reshape to the tracing size
                 raise ExportRefused(f"{path.name}: onnxruntime cannot run the export at size {size}: {e}") from e
+            for n, g in zip(names_out, got):
+                if contract in MASKED_LOGITS and n == "logits":
+                    feeds = dict(zip(names_in, case))
+                    problems = masked_logits_problems(g, feeds["gmap_masks"].numpy(), feeds["gmap_visited_masks"].numpy())
+                elif not np.all(np.isfinite(g)):
+                    problems = [f"{int(np.sum(~np.isfinite(g)))} non-finite values"]
+                else:
+                    problems = []
+                if problems:
+                    raise ExportRefused(f"{path.name}: output `{n}` at size {size}: " + "; ".join(problems))
             for n, r, r32, g in zip(names_out, ref, ref32, got):
                 d = max_abs_diff(r, g)
                 if not d <= TOL:
@@ -288,10 +355,10 @@ def export(module, contract, path, make_inputs, variant="", meta=None, reference
 
 
 def symbol_sizes(contract, size):
-    """The sizes of the contract's own symbols in one SIZES entry (the planner's N is G)."""
+    """The sizes of the contract's own symbols in one SIZES entry (the planners' N is G)."""
     ins, outs = CONTRACTS[contract]
-    syms = sorted({d for _, _, dims in ins + outs for d in dims if isinstance(d, str)})
-    return {k: size["G" if (k == "N" and contract == "planner") else k] for k in syms}
+    syms = sorted({d for _, _, dims, *_ in ins + outs for d in dims if isinstance(d, str)})
+    return {k: size["G" if (k == "N" and contract in MASKED_LOGITS) else k] for k in syms}
 
 
 def gen(seed):
@@ -668,15 +735,182 @@ def export_etpnav(a, out):
     return res, toks
 
 
+# -------------------------------------------------------------------------------------------
+# vln's own trained modules (scripts/vlntrain, scripts/train_models.py)
+# -------------------------------------------------------------------------------------------
+def image_inputs(seed):
+    def make(s):
+        return (torch.randn(s["N"], 3, 224, 224, generator=gen(seed + s["N"])),)
+    return make
+
+
+def clip_ids(vocab, seed):
+    def make(s):
+        n, g = s["N"], gen(seed + s["N"])
+        x = torch.zeros(n, CLIP_CTX, dtype=torch.int64)
+        for i in range(n):
+            ln = int(torch.randint(3, 30, (1,), generator=g)) + 10 * i
+            x[i, 0] = vocab - 2  # <|startoftext|>
+            x[i, 1:ln] = torch.randint(1, vocab - 2, (ln - 1,), generator=g)
+            x[i, ln] = vocab - 1  # <|endoftext|>: the highest id, found with ArgMax
+        return (x,)
+    return make
+
+
+def depth_inputs(seed):
+    def make(s):
+        return (torch.rand(s["N"], 256, 256, 1, generator=gen(seed + s["N"])),)
+    return make
+
+
+def depth_feature_inputs(seed, rgb=False, landmark=False):
+    def make(s):
+        g = gen(seed + s["B"])
+        d = torch.relu(torch.randn(s["B"], 12, 128, 4, 4, generator=g))
+        if not rgb:
+            return (d,)
+        out = (torch.randn(s["B"], 12, 768, generator=g), d)
+        return out + ((torch.randn(s["B"], 12, 512, generator=g) * 0.1,) if landmark else ())
+    return make
+
+
+def fusion_inputs(seed, semantic):
+    def make(s):
+        g = gen(seed + s["N"])
+        out = (torch.randn(s["N"], 512, generator=g), torch.rand(s["N"], 128, 4, 4, generator=g))
+        return out + ((torch.relu(torch.randn(s["N"], 64, 14, 14, generator=g)),) if semantic else ())
+    return make
+
+
+def mvtopo_pano_inputs(seed):
+    pano = pano_inputs(seed)
+
+    def make(s):
+        rgb, _, angle, nav, lens = pano(s)
+        g = gen(seed + 7 * s["B"] + s["L"])
+        return (torch.randn(s["B"], s["L"], 768, generator=g), angle, nav, lens)
+    return make
+
+
+def landmark_scorer_inputs(seed):
+    def make(s):
+        g = gen(seed + 100 * s["B"] + s["K"])
+        lm = torch.randn(s["B"], s["K"], 512, generator=g)
+        lm[0, -1] = 0.0  # a zero landmark feature scores 0 (finite)
+        return (torch.randn(s["B"], 512, generator=g), torch.randn(s["B"], 512, generator=g), lm)
+    return make
+
+
+def fild_planner_inputs(seed):
+    base = planner_inputs(seed)
+
+    def make(s):
+        g = gen(seed + 3 * s["B"] + s["G"])
+        return base(s) + (torch.randn(s["B"], s["G"], 512, generator=g) * 0.1,)
+    return make
+
+
+TEXT_SPECIALS = {"bert": ("[CLS]", "[SEP]", "[PAD]"), "xlmr": ("<s>", "</s>", "<pad>")}
+
+
+def vln_inputs(stem, module, arch, tok_json):
+    contract = VM.STEMS[stem][0]
+    if contract in ("clip_image", "dinov2", "semantic_encoder"):
+        return image_inputs(110)
+    if contract == "clip_text":
+        return clip_ids(arch["vocab"], 120)
+    if contract == "depth_encoder":
+        return depth_inputs(130)
+    if contract == "text_encoder":
+        v = tok_json["model"]["vocab"]
+        v = v if isinstance(v, dict) else {p[0]: i for i, p in enumerate(v)}
+        cls, sep, pad = (v[t] for t in TEXT_SPECIALS[VM.STEMS[stem][3]])
+        return text_inputs(arch["vocab"], cls, sep, pad, 140)
+    if contract == "waypoint_predictor":
+        return depth_feature_inputs(150)
+    if contract == "fild_waypoint_predictor":
+        return depth_feature_inputs(160, rgb=True, landmark="landmark" in module.input_names)
+    if contract == "panorama_encoder":
+        return pano_inputs(170)
+    if contract == "mvtopo_panorama_encoder":
+        return mvtopo_pano_inputs(180)
+    if contract == "mvtopo_fusion":
+        return fusion_inputs(190, "semantic" in module.input_names)
+    if contract == "planner":
+        return planner_inputs(200)
+    if contract == "fild_planner":
+        return fild_planner_inputs(210)
+    if contract == "landmark_scorer":
+        return landmark_scorer_inputs(220)
+    raise ExportRefused(f"{stem}: no input maker for contract {contract}")
+
+
+def export_vln(a, out):
+    """Checkpoints of scripts/train_models.py (DIR/<stem>.pt, format vlntrain/1: stem, contract,
+    variant, architecture, state dict) -> OUT/<stem>.onnx with vln.size = trained, and the
+    synthetic tokenizer.json (build_models.py's) beside each text model."""
+    if not a.ckpt:
+        fail("vln: --ckpt DIR (target/train/ckpt, written by scripts/train_models.py) is required")
+    d = Path(a.ckpt)
+    if not d.is_dir():
+        fail(f"vln: {d} is not a folder")
+    stems = a.only or list(VM.STEMS)
+    unknown = [s for s in stems if s not in VM.STEMS]
+    if unknown:
+        fail(f"vln: {', '.join(unknown)}: not vln model files (known: {', '.join(VM.STEMS)})")
+    missing = [s for s in stems if not (d / f"{s}.pt").is_file()]
+    if missing:
+        fail(f"vln: {d} lacks the checkpoints of {', '.join(missing)} ({'given with --only' if a.only else 'a whole model set needs all of them; --only NAME exports some'})")
+    res, toks = {}, {}
+    for stem in stems:
+        path = d / f"{stem}.pt"
+        contract, variant, cls, tok_kind, _ = VM.STEMS[stem]
+        try:
+            ck = VM.read_ckpt(path)
+        except Exception as e:  # noqa: BLE001 - an unreadable or foreign file
+            fail(f"{path}: {e}")
+        if ck["stem"] != stem or ck["contract"] != contract:
+            fail(f"{path}: holds `{ck['stem']}` ({ck['contract']}), not `{stem}` ({contract})")
+        arch = ck["arch"]
+        try:
+            module = VM.build(stem, arch)
+        except TypeError as e:
+            fail(f"{path}: architecture {arch} does not build {cls.__name__}: {e}")
+        T.load_strict(module, ck["state_dict"], str(path), f"vlntrain `{stem}` ({cls.__name__} {json.dumps(arch, sort_keys=True)})")
+        module.eval()
+        meta = {"vln.size": "trained", "vln.source": str(path), "vln.arch": json.dumps(arch, sort_keys=True),
+                "vln.trained": json.dumps(ck["meta"], sort_keys=True)}
+        tok_json = None
+        if tok_kind:
+            tok_json, info = VM.tokenizer_json(tok_kind)
+            if info["vocab_size"] != arch.get("vocab"):
+                fail(f"{path}: an embedding of {arch.get('vocab')} rows, the {tok_kind} tokenizer has {info['vocab_size']} ids")
+            own = d / f"{stem}.tokenizer.json"
+            if own.is_file() and json.loads(own.read_text(encoding="utf-8")) != json.loads(json.dumps(tok_json)):
+                fail(f"{own}: the tokenizer the module was trained with differs from build_models.py's {tok_kind} tokenizer")
+            meta.update({"vln.tokenizer": tok_kind, "vln.pad_id": info["pad_id"]})
+        optional = [n for n in module.input_names if any(s[0] == n and is_optional(s) for s in CONTRACTS[contract][0])]
+        if tuple(x[0] for x in contract_inputs(contract, optional)) != tuple(module.input_names):
+            fail(f"{stem}: the module's inputs {module.input_names} are not the `{contract}` contract's order")
+        res[stem] = export(module, contract, out / f"{stem}.onnx", vln_inputs(stem, module, arch, tok_json),
+                           variant=variant, meta=meta, record=a.record, optional=optional)
+        if tok_kind:
+            tpath = out / f"{stem}.tokenizer.json"
+            V.write_json(tok_json, tpath)
+            toks[stem] = tpath
+    return res, toks
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["clip", "bert", "ddppo", "etpnav", "contracts"])
+    ap.add_argument("what", choices=["clip", "bert", "ddppo", "etpnav", "vln", "contracts"])
     ap.add_argument("--out", default="models/real")
     ap.add_argument("--hf", help="a local transformers model folder (clip, bert)")
     ap.add_argument("--openai", help="clip: the clip package's ViT-B-32.pt, a state dict, or an ETPNav checkpoint")
     ap.add_argument("--tokenizer", help="clip --openai: CLIP's tokenizer.json")
     ap.add_argument("--layers", type=int, default=9, help="bert: keep the first N layers (0: all)")
-    ap.add_argument("--ckpt", help="checkpoint file (ddppo, etpnav)")
+    ap.add_argument("--ckpt", help="checkpoint file (ddppo, etpnav); vln: the checkpoint folder (target/train/ckpt)")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="vln: export only these model files (stems)")
     ap.add_argument("--prefix", help="state-dict key prefix of the part to export (default: found from the known ones)")
     ap.add_argument("--etpnav", help="ETPNav checkout (its bert_config/ folder)")
     ap.add_argument("--task", choices=["r2r", "rxr"], default="r2r", help="etpnav: R2R-CE (BERT) or RxR-CE (XLM-R)")
@@ -693,12 +927,21 @@ def main(argv=None):
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     try:
-        res, toks = {"clip": export_clip, "bert": export_bert, "ddppo": export_ddppo, "etpnav": export_etpnav}[a.what](a, out)
+        res, toks = {"clip": export_clip, "bert": export_bert, "ddppo": export_ddppo, "etpnav": export_etpnav,
+                     "vln": export_vln}[a.what](a, out)
     except (T.LayoutError, ExportRefused) as e:
         fail(str(e))
-    (out / f"EXPORTED.{a.what}.json").write_text(json.dumps({
-        "what": a.what, "args": {k: str(v) for k, v in vars(a).items()},
-        "torch": torch.__version__, "max_abs_diff": res, "tokenizers": {k: str(v) for k, v in toks.items()}}, indent=2))
+    record = out / f"EXPORTED.{a.what}.json"
+    runs = []
+    if a.what == "vln" and record.is_file():  # --only exports accumulate: keep the other modules' entries
+        old = json.loads(record.read_text())
+        res = {**old.get("max_abs_diff", {}), **res}
+        toks = {**old.get("tokenizers", {}), **toks}
+        runs = old.get("runs", [])
+    runs.append({k: str(v) for k, v in vars(a).items()})
+    record.write_text(json.dumps({
+        "what": a.what, "args": runs[-1], "runs": runs, "torch": torch.__version__, "max_abs_diff": res,
+        "tokenizers": {k: str(v) for k, v in toks.items()}}, indent=2))
 
 
 if __name__ == "__main__":

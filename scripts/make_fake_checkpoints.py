@@ -23,6 +23,10 @@ files' structure, key names and shapes, so the exporter runs on them exactly as 
                                   weights), "config", "optim_state", "iteration"}
   DIR/etpnav/data/wp_pred/check_cwp_bestdist_hfov90
                                   {"predictor": {"state_dict": BinaryDistPredictor_TRM}}
+  DIR/vln/<stem>.pt               scripts/train_models.py's checkpoints (vlntrain/1) of every module
+                                  of vln's own model set (scripts/vlntrain/models.py, default widths),
+                                  random init with BatchNorm statistics and LayerNorm affines moved off
+                                  their defaults, so the export check sees every parameter
 
 Tokenizers are the synthetic world's (scripts/models_vocab.py) padded to the published vocabulary
 sizes: WordPiece to 30522 with [unused*] entries, CLIP's BPE to 49408 with the start/end tokens
@@ -174,6 +178,28 @@ def write_etpnav(out, seed):
     return {"etpnav_checkout": str(root), "etpnav_ckpt": str(ckpt), "etpnav_wp": str(wp_path)}
 
 
+def write_vln(out, seed):
+    """vln's own modules as train_models.py saves them, random init (nothing is trained here)."""
+    from vlntrain import models as VM
+    d = out / "vln"
+    for i, stem in enumerate(VM.STEMS):
+        arch = VM.arch_for(stem)
+        m = seeded(seed + 100 + i, lambda: VM.build(stem, arch))
+        g = torch.Generator().manual_seed(seed + 200 + i)
+        with torch.no_grad():
+            for name, t in m.state_dict().items():
+                # BatchNorm running statistics and LayerNorm/BatchNorm affines start at 0/1: move
+                # them, so an export that dropped one would differ from PyTorch
+                if name.endswith(("running_mean", "bias")) and t.is_floating_point() and t.abs().sum() == 0:
+                    t.add_(torch.randn(t.shape, generator=g) * 0.05)
+                elif name.endswith("running_var"):
+                    t.mul_(torch.rand(t.shape, generator=g) + 0.5)
+                elif name.endswith("weight") and t.dim() == 1 and t.is_floating_point():
+                    t.mul_(1 + torch.randn(t.shape, generator=g) * 0.05)
+        VM.save_ckpt(d / f"{stem}.pt", stem, arch, m, meta={"random_init": True, "seed": seed + 100 + i})
+    return {"vln": str(d)}
+
+
 # -------------------------------------------------------------------------------------------
 DEFECTS = {
     # (key renamed: from -> to, key given a wrong shape, key deleted), relative to the layout
@@ -215,7 +241,7 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
-    for step in (write_hf, write_ddppo, write_etpnav):
+    for step in (write_hf, write_ddppo, write_etpnav, write_vln):
         paths.update(step(out, a.seed))
         print(f"make_fake_checkpoints: {step.__name__[6:]} written", flush=True)
     if a.bad:

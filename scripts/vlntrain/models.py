@@ -1,0 +1,553 @@
+"""One small PyTorch module per vln module contract (docs/models.md, src/models/contract.rs).
+
+Every module's forward takes the contract's inputs in the contract's order (optional inputs
+last, present or not by variant) and returns its outputs in order; `input_names` lists the
+inputs a module has. Internal widths are 16-192; the contract's fixed sizes (512 CLIP, 768
+hidden, 128 x 4 x 4 depth, 64 x 14 x 14 semantic, 120 x 12 heatmap) come from a final layer.
+Training heads (the tasks of docs/training.md that are not part of a contract) live outside
+these modules, so the exported state dict is exactly the module's.
+
+STEMS maps each model file of a model set (models/trained/<stem>.onnx) to its contract,
+variant, module class and architecture; `build(stem, arch)` makes the module, `save_ckpt` /
+`load_ckpt` write and read target/train/ckpt/<stem>.pt.
+"""
+import json
+import sys
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .nn import (Block, GraphLayer, additive_mask, conv_bn, l2norm, lengths_mask, neighbour_mask, positions,
+                 stage)
+
+SCRIPTS = Path(__file__).resolve().parent.parent
+if str(SCRIPTS) not in sys.path:
+    sys.path.insert(0, str(SCRIPTS))
+
+CKPT_FORMAT = "vlntrain/1"
+
+
+# -------------------------------------------------------------------------------------------
+# Image and depth encoders
+# -------------------------------------------------------------------------------------------
+class ClipImage(nn.Module):
+    """clip_image: (N,3,224,224) CLIP-normalised -> (N,512), L2-normalised. A ResNet-style CNN
+    (stride-4 patch stem, three stride-2 stages to 7 x 7), global average pool, linear to 512."""
+    input_names = ("rgb",)
+
+    def __init__(self, widths=(32, 64, 96, 128), blocks=1, out=512):
+        super().__init__()
+        w = list(widths)
+        self.stem = conv_bn(3, w[0], 4, 4, 0)
+        self.stages = nn.Sequential(*[stage(a, b, 2, blocks) for a, b in zip(w[:-1], w[1:])])
+        self.proj = nn.Linear(w[-1], out)
+
+    def trunk(self, rgb):
+        return self.stages(self.stem(rgb))
+
+    def forward(self, rgb):
+        return l2norm(self.proj(self.trunk(rgb).mean((2, 3))))
+
+
+class DinoV2(nn.Module):
+    """dinov2: (N,3,224,224) ImageNet-normalised -> (N,768): a convolutional stem to 14 x 14
+    patch tokens (as ViT-B/14's 16 x 16 grid, coarser), pre-LN transformer layers, the mean of
+    the patch tokens (FILD-Nav Eq. 7's AP, folded into the export), linear to 768."""
+    input_names = ("rgb",)
+
+    def __init__(self, stem=(32, 64), width=96, layers=2, heads=4, ff=192, dropout=0.0, out=768):
+        super().__init__()
+        s = list(stem)
+        self.stem = nn.Sequential(conv_bn(3, s[0], 4, 4, 0), conv_bn(s[0], s[1], 3, 2), conv_bn(s[1], width, 3, 2))
+        self.pos = nn.Parameter(torch.randn(1, 196, width) * 0.02)
+        self.blocks = nn.ModuleList([Block(width, heads, ff, dropout, pre_ln=True) for _ in range(layers)])
+        self.ln = nn.LayerNorm(width)
+        self.proj = nn.Linear(width, out)
+
+    def tokens(self, rgb):
+        x = self.stem(rgb).flatten(2).transpose(1, 2) + self.pos  # (N,196,w)
+        for b in self.blocks:
+            x = b(x)
+        return self.ln(x)
+
+    def forward(self, rgb):
+        return self.proj(self.tokens(rgb).mean(1))
+
+
+class SemanticEncoder(nn.Module):
+    """semantic_encoder: (N,3,224,224) ImageNet-normalised -> (N,64,14,14): a small ResNet
+    segmentation encoder, 1/32 features upsampled onto the 1/16 ones (a skip), 3x3 conv, ReLU
+    (MV-Topo's ResNet-18 segmentation network's last feature layer, at 1/16)."""
+    input_names = ("rgb",)
+
+    def __init__(self, widths=(32, 48, 64, 96), blocks=1, out=64):
+        super().__init__()
+        w = list(widths)
+        self.stem = conv_bn(3, w[0], 4, 4, 0)            # 56
+        self.s1 = stage(w[0], w[1], 2, blocks)            # 28
+        self.s2 = stage(w[1], w[2], 2, blocks)            # 14
+        self.s3 = stage(w[2], w[3], 2, blocks)            # 7
+        self.lat3 = nn.Conv2d(w[3], out, 1)
+        self.lat2 = nn.Conv2d(w[2], out, 1)
+        self.fuse = nn.Conv2d(out, out, 3, 1, 1)
+
+    def forward(self, rgb):
+        f2 = self.s2(self.s1(self.stem(rgb)))
+        f3 = self.s3(f2)
+        up = F.interpolate(self.lat3(f3), scale_factor=2.0, mode="nearest")
+        return F.relu(self.fuse(F.relu(up + self.lat2(f2))))
+
+
+class DepthEncoder(nn.Module):
+    """depth_encoder: (N,256,256,1) normalised depth -> (N,128,4,4), ReLU'd (as DD-PPO's
+    compression layer): 2x average pool (as habitat's ResNetEncoder), 5x5 stride-2 stem, four
+    stride-2 residual stages to 4 x 4, 3x3 conv to 128."""
+    input_names = ("depth",)
+
+    def __init__(self, widths=(16, 32, 64, 96, 128), blocks=1, out=128):
+        super().__init__()
+        w = list(widths)
+        self.stem = conv_bn(1, w[0], 5, 2)               # 64
+        self.stages = nn.Sequential(*[stage(a, b, 2, blocks) for a, b in zip(w[:-1], w[1:])])  # 4
+        self.compression = conv_bn(w[-1], out, 3)
+
+    def forward(self, depth):
+        x = F.avg_pool2d(depth.permute(0, 3, 1, 2), 2)
+        return self.compression(self.stages(self.stem(x)))
+
+
+# -------------------------------------------------------------------------------------------
+# Text encoders
+# -------------------------------------------------------------------------------------------
+class ClipText(nn.Module):
+    """clip_text: (N,77) CLIP BPE ids -> (N,512), L2-normalised. Pre-LN causal transformer,
+    pooled at the end token (the highest id, ArgMax, as CLIP), linear to 512."""
+    input_names = ("input_ids",)
+
+    def __init__(self, vocab, width=128, layers=2, heads=4, ff=256, dropout=0.0, ctx=77, out=512):
+        super().__init__()
+        self.ctx = ctx
+        self.tok = nn.Embedding(vocab, width)
+        self.pos = nn.Parameter(torch.randn(ctx, width) * 0.01)
+        self.blocks = nn.ModuleList([Block(width, heads, ff, dropout, pre_ln=True) for _ in range(layers)])
+        self.ln = nn.LayerNorm(width)
+        self.proj = nn.Linear(width, out, bias=False)
+        self.register_buffer("causal", torch.full((ctx, ctx), -10000.0).triu(1), persistent=False)
+
+    def forward(self, input_ids):
+        x = self.tok(input_ids) + self.pos
+        m = self.causal.to(x.dtype)
+        for b in self.blocks:
+            x = b(x, m)
+        x = self.ln(x)
+        eot = input_ids.argmax(-1)
+        sel = (torch.arange(self.ctx, device=x.device)[None, :] == eot[:, None]).to(x.dtype)
+        return l2norm(self.proj((sel[:, :, None] * x).sum(1)))
+
+
+class TextEncoder(nn.Module):
+    """text_encoder (R2R: BERT WordPiece ids; RxR: the XLM-R style ids): (B,T) -> (B,T,768).
+    BERT-style: token + position (+ one token type) embeddings, LayerNorm, post-LN layers with
+    the attention mask, linear to 768."""
+    input_names = ("input_ids", "attention_mask")
+
+    def __init__(self, vocab, width=192, layers=3, heads=6, ff=384, dropout=0.1, max_positions=512, out=768):
+        super().__init__()
+        self.max_positions = max_positions
+        self.tok = nn.Embedding(vocab, width)
+        self.pos = nn.Embedding(max_positions, width)
+        self.ln = nn.LayerNorm(width)
+        self.drop = nn.Dropout(dropout)
+        self.blocks = nn.ModuleList([Block(width, heads, ff, dropout) for _ in range(layers)])
+        self.proj = nn.Linear(width, out)
+
+    def forward(self, input_ids, attention_mask):
+        p = torch.clamp(positions(input_ids), max=self.max_positions - 1)
+        x = self.drop(self.ln(self.tok(input_ids) + self.pos(p)))
+        m = additive_mask(attention_mask, x.dtype)
+        for b in self.blocks:
+            x = b(x, m)
+        return self.proj(x)
+
+
+# -------------------------------------------------------------------------------------------
+# Waypoint predictors
+# -------------------------------------------------------------------------------------------
+class _WaypointHead(nn.Module):
+    """Transformer over the 12 views with attention to the neighbouring views (+-1), then per
+    view Linear, ReLU, Linear to 10 angle bins x 12 distance bins: rows view*10 + k (CWP's
+    TRM_net before its roll by 5 rows, which vln's pipeline does)."""
+
+    def __init__(self, width, layers, heads, ff, dropout):
+        super().__init__()
+        self.blocks = nn.ModuleList([Block(width, heads, ff, dropout) for _ in range(layers)])
+        self.cls = nn.Sequential(nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 120))
+        self.register_buffer("nmask", neighbour_mask(), persistent=False)
+
+    def forward(self, x):
+        m = self.nmask.to(x.dtype)
+        for b in self.blocks:
+            x = b(x, m)
+        y = self.cls(x)  # (B,12,120): 10 angle bins x 12 distance bins per view
+        return y.reshape(y.shape[0], 120, 12)
+
+
+class WaypointPredictor(nn.Module):
+    """waypoint_predictor: depth features of the 12 views (B,12,128,4,4) -> logits (B,120,12).
+    ETPNav/CWP's BinaryDistPredictor_TRM: per view Linear(2048, w) + ReLU, transformer with
+    neighbour attention, classifier."""
+    input_names = ("depth_features",)
+
+    def __init__(self, width=128, layers=2, heads=4, ff=256, dropout=0.1):
+        super().__init__()
+        self.fc = nn.Sequential(nn.Linear(2048, width), nn.ReLU())
+        self.head = _WaypointHead(width, layers, heads, ff, dropout)
+
+    def forward(self, depth_features):
+        return self.head(self.fc(depth_features.flatten(2)))
+
+
+class FildWaypointPredictor(nn.Module):
+    """fild_waypoint_predictor: FILD-Nav Eq. 7, LN(Lin(AP(F_RGB))) + LN(Lin(F_D)) +
+    LN(Lin(F_U)) per view (AP of DINOv2's patches is in the dinov2 export; the depth map enters
+    flattened, as in CWP's predictor, since its average would drop the directions within the
+    view that the heatmap resolves), then 3 layers x 12 heads with attention to neighbouring
+    sectors. Variant `rgbd`: no landmark input (FILD-Nav Table 3 row 1)."""
+
+    def __init__(self, width=144, layers=3, heads=12, ff=288, dropout=0.1, landmark=True):
+        super().__init__()
+        self.landmark = landmark
+        self.rgb = nn.Linear(768, width)
+        self.rgb_ln = nn.LayerNorm(width)
+        self.depth = nn.Linear(2048, width)
+        self.depth_ln = nn.LayerNorm(width)
+        if landmark:
+            self.lm = nn.Linear(512, width)
+            self.lm_ln = nn.LayerNorm(width)
+        self.drop = nn.Dropout(dropout)
+        self.head = _WaypointHead(width, layers, heads, ff, dropout)
+
+    @property
+    def input_names(self):
+        return ("rgb", "depth_features", "landmark") if self.landmark else ("rgb", "depth_features")
+
+    def forward(self, rgb, depth_features, landmark=None):
+        x = self.rgb_ln(self.rgb(self.drop(rgb))) + self.depth_ln(self.depth(depth_features.flatten(2)))
+        if self.landmark:
+            x = x + self.lm_ln(self.lm(self.drop(landmark)))
+        return self.head(x)
+
+
+# -------------------------------------------------------------------------------------------
+# Panorama encoders, MV-Topo fusion
+# -------------------------------------------------------------------------------------------
+class _PanoTail(nn.Module):
+    """Angle and nav-type embeddings, LayerNorm, post-LN layers with the length mask, linear to 768."""
+
+    def __init__(self, width, layers, heads, ff, dropout, out=768):
+        super().__init__()
+        self.angle = nn.Linear(4, width)
+        self.angle_ln = nn.LayerNorm(width)
+        self.nav = nn.Embedding(3, width)  # 0 padding, 1 candidate, 2 other
+        self.ln = nn.LayerNorm(width)
+        self.drop = nn.Dropout(dropout)
+        self.blocks = nn.ModuleList([Block(width, heads, ff, dropout) for _ in range(layers)])
+        self.proj = nn.Linear(width, out)
+
+    def forward(self, x, angle, nav_types, lengths):
+        x = x + self.angle_ln(self.angle(angle)) + self.nav(nav_types)
+        x = self.drop(self.ln(x))
+        m = additive_mask(lengths_mask(lengths, nav_types), x.dtype)
+        for b in self.blocks:
+            x = b(x, m)
+        return self.proj(x)
+
+
+class PanoramaEncoder(nn.Module):
+    """panorama_encoder: ETPNav's panorama embedding (LN(Lin(rgb)) + LN(Lin(depth)) + LN(Lin(angle))
+    + nav-type embedding) and its 2 panorama layers over the step's tokens (B,L) -> (B,L,768)."""
+    input_names = ("rgb", "depth", "angle", "nav_types", "lengths")
+
+    def __init__(self, width=192, layers=2, heads=6, ff=384, dropout=0.1):
+        super().__init__()
+        self.rgb = nn.Linear(512, width)
+        self.rgb_ln = nn.LayerNorm(width)
+        self.depth = nn.Linear(128, width)
+        self.depth_ln = nn.LayerNorm(width)
+        self.tail = _PanoTail(width, layers, heads, ff, dropout)
+
+    def forward(self, rgb, depth, angle, nav_types, lengths):
+        x = self.rgb_ln(self.rgb(rgb)) + self.depth_ln(self.depth(depth))
+        return self.tail(x, angle, nav_types, lengths)
+
+
+class MvTopoPanoramaEncoder(nn.Module):
+    """mvtopo_panorama_encoder: the panorama encoder over fused view features (B,L,768)."""
+    input_names = ("visual", "angle", "nav_types", "lengths")
+
+    def __init__(self, width=192, layers=2, heads=6, ff=384, dropout=0.1):
+        super().__init__()
+        self.visual = nn.Linear(768, width)
+        self.visual_ln = nn.LayerNorm(width)
+        self.tail = _PanoTail(width, layers, heads, ff, dropout)
+
+    def forward(self, visual, angle, nav_types, lengths):
+        return self.tail(self.visual_ln(self.visual(visual)), angle, nav_types, lengths)
+
+
+class MvTopoFusion(nn.Module):
+    """mvtopo_fusion, MV-Topo Eq. 1-3: v = LN(Lin(AP(f_d))) + LN(Lin(Drop(f_r))) + LN(Lin(Drop(P(f_s))))
+    with P = max (`late-max`, the paper) or average (`late-avg`, Table III); `early-max` (Table II):
+    RGB (broadcast over the map) and the semantic map through one 1x1 conv (written as a linear
+    map of RGB plus a 1x1 conv of the map, which is the same function without a broadcast copy),
+    ReLU, max pool, LN(Lin); `none`: RGB and depth only, no `semantic` input."""
+
+    def __init__(self, fusion="late", pool="max", early_width=128, dropout=0.1):
+        super().__init__()
+        assert fusion in ("late", "early", "none") and pool in ("max", "avg"), (fusion, pool)
+        self.fusion, self.pool = fusion, pool
+        self.depth = nn.Linear(128, 768)
+        self.depth_ln = nn.LayerNorm(768)
+        self.drop = nn.Dropout(dropout)
+        if fusion in ("late", "none"):
+            self.rgb = nn.Linear(512, 768)
+            self.rgb_ln = nn.LayerNorm(768)
+        if fusion == "late":
+            self.sem = nn.Linear(64, 768)
+            self.sem_ln = nn.LayerNorm(768)
+        if fusion == "early":
+            self.early_rgb = nn.Linear(512, early_width, bias=False)
+            self.early_sem = nn.Conv2d(64, early_width, 1)
+            self.early = nn.Linear(early_width, 768)
+            self.early_ln = nn.LayerNorm(768)
+
+    @property
+    def input_names(self):
+        return ("rgb", "depth") if self.fusion == "none" else ("rgb", "depth", "semantic")
+
+    def forward(self, rgb, depth, semantic=None):
+        v = self.depth_ln(self.depth(depth.mean((2, 3))))
+        if self.fusion in ("late", "none"):
+            v = v + self.rgb_ln(self.rgb(self.drop(rgb)))
+        if self.fusion == "late":
+            s = semantic.amax((2, 3)) if self.pool == "max" else semantic.mean((2, 3))
+            v = v + self.sem_ln(self.sem(self.drop(s)))
+        elif self.fusion == "early":
+            x = F.relu(self.early_rgb(self.drop(rgb))[:, :, None, None] + self.early_sem(semantic))
+            v = v + self.early_ln(self.early(x.amax((2, 3))))
+        return v
+
+
+# -------------------------------------------------------------------------------------------
+# Planners, landmark scorer
+# -------------------------------------------------------------------------------------------
+class Planner(nn.Module):
+    """planner (and fild_planner with `landmark=True`): ETPNav's global branch. Node input
+    LN(Lin(img)) + step embedding (100, clamped) + LN(Lin(pos_fts)) (+ LN(Lin(landmark)) for
+    FILD-Nav's landmark-enhanced node encoding); graph-aware cross-modal layers (cross-attention
+    to the text, self-attention with Linear(1,1)(pair_dists) added to the scores, feed-forward);
+    ETPNav's prediction head (Linear, ReLU, LN, Linear); logits -inf at visited and padded nodes.
+
+    `text_side` (the text projection and each layer's keys/values) depends on the text only,
+    so training computes it once per episode and gathers it per step."""
+
+    def __init__(self, width=192, layers=3, heads=6, ff=384, dropout=0.1, landmark=False, steps=100):
+        super().__init__()
+        self.landmark, self.steps = landmark, steps
+        self.txt = nn.Linear(768, width)
+        self.txt_ln = nn.LayerNorm(width)
+        self.img = nn.Linear(768, width)
+        self.img_ln = nn.LayerNorm(width)
+        self.pos = nn.Linear(7, width)
+        self.pos_ln = nn.LayerNorm(width)
+        self.step = nn.Embedding(steps, width)
+        if landmark:
+            self.lm = nn.Linear(512, width)
+            self.lm_ln = nn.LayerNorm(width)
+        self.in_ln = nn.LayerNorm(width)
+        self.drop = nn.Dropout(dropout)
+        self.sprel = nn.Linear(1, 1)
+        self.layers = nn.ModuleList([GraphLayer(width, heads, ff, dropout) for _ in range(layers)])
+        self.head = nn.Sequential(nn.Linear(width, width), nn.ReLU(), nn.LayerNorm(width), nn.Linear(width, 1))
+
+    @property
+    def input_names(self):
+        base = ("txt_embeds", "txt_masks", "gmap_step_ids", "gmap_img_embeds", "gmap_pos_fts", "gmap_masks",
+                "gmap_visited_masks", "gmap_pair_dists")
+        return base + ("gmap_landmark_fts",) if self.landmark else base
+
+    def text_side(self, txt_embeds, txt_masks):
+        t = self.txt_ln(self.txt(txt_embeds))
+        return [lyr.cross.kv(t) for lyr in self.layers], additive_mask(txt_masks, t.dtype)
+
+    def graph_logits(self, kvs, txt_add, step_ids, img, pos, masks, pair_dists, landmark=None):
+        steps = torch.clamp(step_ids, min=0, max=self.steps - 1)
+        x = self.img_ln(self.img(img)) + self.step(steps) + self.pos_ln(self.pos(pos))
+        if self.landmark:
+            x = x + self.lm_ln(self.lm(landmark))
+        x = self.drop(self.in_ln(x))
+        sprels = self.sprel(pair_dists.unsqueeze(-1)).squeeze(-1).unsqueeze(1)  # (B,1,N,N)
+        node_add = additive_mask(masks, x.dtype) + sprels
+        for lyr, kv in zip(self.layers, kvs):
+            x = lyr(x, kv, txt_add, node_add)
+        return self.head(x).squeeze(-1)
+
+    @staticmethod
+    def mask(logits, masks, visited):
+        bad = (visited != 0) | (masks == 0)
+        return torch.where(bad, torch.full_like(logits, float("-inf")), logits)
+
+    def forward(self, txt_embeds, txt_masks, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks,
+                gmap_visited_masks, gmap_pair_dists, gmap_landmark_fts=None):
+        kvs, txt_add = self.text_side(txt_embeds, txt_masks)
+        lg = self.graph_logits(kvs, txt_add, gmap_step_ids, gmap_img_embeds, gmap_pos_fts, gmap_masks,
+                               gmap_pair_dists, gmap_landmark_fts)
+        return self.mask(lg, gmap_masks, gmap_visited_masks)
+
+
+class LandmarkScorer(nn.Module):
+    """landmark_scorer, FILD-Nav's E_l: F_S = Dropout(LN(ReLU(Linear([instruction; observation]))))
+    (B,512); scores = cos(F_S, landmark) (B,K) (Eq. 4; a zero landmark scores 0)."""
+    input_names = ("text_features", "image_features", "landmark_features")
+
+    def __init__(self, dropout=0.1, dim=512):
+        super().__init__()
+        self.fc = nn.Linear(2 * dim, dim)
+        self.ln = nn.LayerNorm(dim)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, text_features, image_features, landmark_features):
+        fs = self.drop(self.ln(F.relu(self.fc(torch.cat([text_features, image_features], -1)))))
+        scores = (l2norm(fs)[:, None, :] * l2norm(landmark_features)).sum(-1)
+        return fs, scores
+
+
+# -------------------------------------------------------------------------------------------
+# The model set: file stems, contracts, variants, architectures
+# -------------------------------------------------------------------------------------------
+def tokenizer_json(kind):
+    """The synthetic tokenizer.json build_models.py writes (its own code), and its info."""
+    import build_models as B
+    return B.TOKENIZERS[kind]()
+
+
+_VOCAB = {}
+
+
+def vocab_size(kind):
+    if kind not in _VOCAB:
+        _VOCAB[kind] = tokenizer_json(kind)[1]["vocab_size"]
+    return _VOCAB[kind]
+
+
+# stem: (contract, variant, class, tokenizer kind, default arch)
+STEMS = {
+    "clip_image": ("clip_image", "default", ClipImage, None, dict(widths=[32, 64, 96, 128])),
+    "clip_text": ("clip_text", "default", ClipText, "clip", dict(width=128, layers=2, heads=4, ff=256)),
+    "dinov2": ("dinov2", "default", DinoV2, None, dict(stem=[32, 64], width=96, layers=2, heads=4, ff=192)),
+    "semantic_encoder": ("semantic_encoder", "default", SemanticEncoder, None, dict(widths=[32, 48, 64, 96])),
+    "depth_encoder": ("depth_encoder", "default", DepthEncoder, None, dict(widths=[16, 32, 64, 96, 128])),
+    "landmark_scorer": ("landmark_scorer", "default", LandmarkScorer, None, dict()),
+    "waypoint_predictor": ("waypoint_predictor", "default", WaypointPredictor, None,
+                           dict(width=128, layers=2, heads=4, ff=256)),
+    "fild_waypoint_predictor": ("fild_waypoint_predictor", "default", FildWaypointPredictor, None,
+                                dict(width=144, layers=3, heads=12, ff=288, landmark=True)),
+    "fild_waypoint_predictor_rgbd": ("fild_waypoint_predictor", "rgbd", FildWaypointPredictor, None,
+                                     dict(width=144, layers=3, heads=12, ff=288, landmark=False)),
+    "text_encoder": ("text_encoder", "r2r", TextEncoder, "bert", dict(width=192, layers=3, heads=6, ff=384)),
+    "text_encoder_rxr": ("text_encoder", "rxr", TextEncoder, "xlmr", dict(width=192, layers=3, heads=6, ff=384)),
+    "panorama_encoder": ("panorama_encoder", "default", PanoramaEncoder, None, dict(width=192, layers=2, heads=6, ff=384)),
+    "planner": ("planner", "default", Planner, None, dict(width=192, layers=3, heads=6, ff=384)),
+    "fild_planner": ("fild_planner", "default", Planner, None, dict(width=192, layers=3, heads=6, ff=384, landmark=True)),
+    "mvtopo_fusion": ("mvtopo_fusion", "late-max", MvTopoFusion, None, dict(fusion="late", pool="max")),
+    "mvtopo_fusion_late_avg": ("mvtopo_fusion", "late-avg", MvTopoFusion, None, dict(fusion="late", pool="avg")),
+    "mvtopo_fusion_early": ("mvtopo_fusion", "early-max", MvTopoFusion, None, dict(fusion="early", pool="max")),
+    "mvtopo_fusion_none": ("mvtopo_fusion", "none", MvTopoFusion, None, dict(fusion="none", pool="max")),
+    "mvtopo_panorama_encoder": ("mvtopo_panorama_encoder", "default", MvTopoPanoramaEncoder, None,
+                                dict(width=192, layers=2, heads=6, ff=384)),
+}
+
+# Widths for the seconds-long smoke run (same code paths, same contracts).
+TINY = {
+    "clip_image": dict(widths=[8, 8, 16, 16]),
+    "clip_text": dict(width=16, layers=1, heads=2, ff=32),
+    "dinov2": dict(stem=[8, 16], width=16, layers=1, heads=2, ff=32),
+    "semantic_encoder": dict(widths=[8, 8, 16, 16]),
+    "depth_encoder": dict(widths=[4, 8, 8, 16, 16]),
+    "waypoint_predictor": dict(width=16, layers=1, heads=2, ff=32),
+    "fild_waypoint_predictor": dict(width=24, layers=1, heads=12, ff=32, landmark=True),
+    "fild_waypoint_predictor_rgbd": dict(width=24, layers=1, heads=12, ff=32, landmark=False),
+    "text_encoder": dict(width=16, layers=1, heads=2, ff=32),
+    "text_encoder_rxr": dict(width=16, layers=1, heads=2, ff=32),
+    "panorama_encoder": dict(width=16, layers=1, heads=2, ff=32),
+    "planner": dict(width=16, layers=1, heads=2, ff=32),
+    "fild_planner": dict(width=16, layers=1, heads=2, ff=32, landmark=True),
+    "mvtopo_fusion_early": dict(fusion="early", pool="max", early_width=16),
+    "mvtopo_panorama_encoder": dict(width=16, layers=1, heads=2, ff=32),
+}
+
+STAGE_STEMS = {
+    "encoders": ["clip_image", "clip_text", "dinov2", "semantic_encoder", "depth_encoder", "landmark_scorer"],
+    "waypoints": ["waypoint_predictor", "fild_waypoint_predictor", "fild_waypoint_predictor_rgbd"],
+    "planner": ["text_encoder", "text_encoder_rxr", "panorama_encoder", "planner", "fild_planner",
+                "mvtopo_fusion", "mvtopo_fusion_late_avg", "mvtopo_fusion_early", "mvtopo_fusion_none",
+                "mvtopo_panorama_encoder"],
+}
+MVTOPO_FUSIONS = ["mvtopo_fusion", "mvtopo_fusion_late_avg", "mvtopo_fusion_early", "mvtopo_fusion_none"]
+
+
+def arch_for(stem, preset="default"):
+    contract, variant, cls, tok, arch = STEMS[stem]
+    a = dict(arch)
+    if preset == "tiny":
+        a.update(TINY.get(stem, {}))
+    elif preset != "default":
+        raise ValueError(f"unknown architecture preset {preset!r}")
+    if tok:
+        a["vocab"] = vocab_size(tok)
+    return a
+
+
+def build(stem, arch=None):
+    if stem not in STEMS:
+        raise KeyError(f"{stem}: not a vln model file (known: {', '.join(STEMS)})")
+    cls = STEMS[stem][2]
+    return cls(**(arch if arch is not None else arch_for(stem)))
+
+
+def parameters(module):
+    return sum(p.numel() for p in module.parameters())
+
+
+def save_ckpt(path, stem, arch, module, meta=None, heads=None):
+    contract, variant, _, tok, _ = STEMS[stem]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ck = {"format": CKPT_FORMAT, "stem": stem, "contract": contract, "variant": variant, "tokenizer": tok or "",
+          "arch": json.dumps(arch, sort_keys=True), "meta": json.dumps(meta or {}, sort_keys=True),
+          "state_dict": {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}}
+    if heads is not None:
+        ck["train_heads"] = {k: v.detach().cpu().clone() for k, v in heads.state_dict().items()}
+    tmp = path.with_name(path.name + ".partial")
+    torch.save(ck, str(tmp))
+    tmp.replace(path)
+
+
+def read_ckpt(path):
+    """The checkpoint dict (weights_only: plain tensors and strings)."""
+    ck = torch.load(str(path), map_location="cpu", weights_only=True)
+    if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
+        raise ValueError(f"{path}: not a {CKPT_FORMAT} checkpoint (format {ck.get('format') if isinstance(ck, dict) else type(ck)})")
+    ck["arch"] = json.loads(ck["arch"])
+    ck["meta"] = json.loads(ck["meta"])
+    return ck
+
+
+def load_ckpt(path, strict=True):
+    """(module, checkpoint dict) from a checkpoint, loaded strictly."""
+    ck = read_ckpt(path)
+    m = build(ck["stem"], ck["arch"])
+    m.load_state_dict(ck["state_dict"], strict=strict)
+    return m, ck
