@@ -137,13 +137,16 @@ class ClipText(nn.Module):
         self.register_buffer("causal", torch.full((ctx, ctx), -10000.0).triu(1), persistent=False)
 
     def forward(self, input_ids):
-        x = self.tok(input_ids) + self.pos
-        m = self.causal.to(x.dtype)
+        """(N, 77) ids; training may pass fewer than 77 columns (the ids up to the last end
+        token): with the causal mask and end-token pooling the result is the same."""
+        t = input_ids.shape[1]
+        x = self.tok(input_ids) + self.pos[:t]
+        m = self.causal[:t, :t].to(x.dtype)
         for b in self.blocks:
             x = b(x, m)
         x = self.ln(x)
         eot = input_ids.argmax(-1)
-        sel = (torch.arange(self.ctx, device=x.device)[None, :] == eot[:, None]).to(x.dtype)
+        sel = (positions(input_ids) == eot[:, None]).to(x.dtype)
         return l2norm(self.proj((sel[:, :, None] * x).sum(1)))
 
 
@@ -444,9 +447,9 @@ def vocab_size(kind):
 
 # stem: (contract, variant, class, tokenizer kind, default arch)
 STEMS = {
-    "clip_image": ("clip_image", "default", ClipImage, None, dict(widths=[32, 64, 96, 128])),
+    "clip_image": ("clip_image", "default", ClipImage, None, dict(widths=[24, 48, 96, 128])),
     "clip_text": ("clip_text", "default", ClipText, "clip", dict(width=128, layers=2, heads=4, ff=256)),
-    "dinov2": ("dinov2", "default", DinoV2, None, dict(stem=[32, 64], width=96, layers=2, heads=4, ff=192)),
+    "dinov2": ("dinov2", "default", DinoV2, None, dict(stem=[24, 48], width=96, layers=2, heads=4, ff=192)),
     "semantic_encoder": ("semantic_encoder", "default", SemanticEncoder, None, dict(widths=[32, 48, 64, 96])),
     "depth_encoder": ("depth_encoder", "default", DepthEncoder, None, dict(widths=[16, 32, 64, 96, 128])),
     "landmark_scorer": ("landmark_scorer", "default", LandmarkScorer, None, dict()),

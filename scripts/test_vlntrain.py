@@ -1,0 +1,241 @@
+#!/usr/bin/env python3
+"""Tests of the training code (scripts/vlntrain) on fake shards, and the whole chain.
+
+    .venv-torch/bin/python scripts/test_vlntrain.py [-v] [-k PATTERN]
+
+The last test runs `train_models.py all --smoke`: every stage for a few steps on fake shards,
+the export of every module through export_checkpoints.py and `vln models check` (about a
+minute on the 2-core machine).
+"""
+import shutil
+import subprocess
+import sys
+import tempfile
+import unittest
+from pathlib import Path
+
+import numpy as np
+import torch
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from vlntrain import data as D  # noqa: E402
+from vlntrain import fake_data as FD  # noqa: E402
+from vlntrain import models as M  # noqa: E402
+from vlntrain import train as TR  # noqa: E402
+
+
+class HeatmapRows(unittest.TestCase):
+    """wp_target rows run clockwise from straight ahead; the contract's raw rows are view*10 + k
+    from 15 degrees left of each view's centre, and vln rolls raw -> rolled by 5 rows."""
+
+    def test_roll_matches_waypoints_rs(self):
+        # waypoints.rs roll_puts_straight_ahead_in_row_zero: raw row 5 (view 0, bin 5) -> row 0,
+        # raw row 4 (3 degrees left of straight ahead) -> row 119
+        raw = np.zeros((120, 12), np.float32)
+        raw[5, 3], raw[4, 0] = 1.0, 2.0
+        r = D.rolled_from_raw(raw)
+        self.assertEqual(r[0, 3], 1.0)
+        self.assertEqual(r[119, 0], 2.0)
+
+    def test_targets_map_to_raw_rows_and_back(self):
+        t = np.zeros((2, 120, 12), np.uint8)
+        t[0, 0, 7] = 1      # straight ahead -> raw row 5 (view 0, bin 5)
+        t[0, 119, 2] = 1    # 3 degrees left of ahead -> raw row 4 (view 0, bin 4)
+        t[1, 30, 0] = 1     # 90 degrees right (clockwise view 3's centre) -> raw row 35 = view 3, bin 5
+        raw = D.raw_from_rolled(t)
+        self.assertEqual(raw[0, 5, 7], 1)
+        self.assertEqual(raw[0, 4, 2], 1)
+        self.assertEqual(raw[1, 35, 0], 1)
+        self.assertEqual(int(raw.sum()), 3)
+        np.testing.assert_array_equal(D.rolled_from_raw(raw), t)
+        # the view of a raw row is row // 10; the clockwise view of a rolled row (a + 5) // 10 mod 12
+        for a in range(120):
+            r = (a + 5) % 120
+            self.assertEqual(r // 10, ((a + 5) // 10) % 12)
+
+    def test_peaks_port(self):
+        raw = np.zeros((120, 12), np.float32)
+        raw[5, 7] = 20.0  # waypoints.rs softmax_then_nms_from_raw_logits
+        self.assertIn((0, 7), D.peaks(raw))
+        m = np.full((120, 12), 0.0001, np.float32)  # peak_in_a_padding_row_costs_a_pick_and_is_dropped
+        for a, d, v in [(119, 5, 0.5), (2, 5, 0.3), (60, 2, 0.2), (90, 2, 0.1), (30, 2, 0.05)]:
+            m[a, d] = v
+        self.assertEqual(D.peaks_from_probs(m), [(30, 2), (60, 2), (90, 2), (119, 5)])
+
+    def test_gaussian_targets_peak_at_the_ground_truth(self):
+        t = np.zeros((1, 120, 12), np.uint8)
+        t[0, 0, 3] = 1
+        h = D.gaussian_heatmap(t)
+        self.assertEqual(h[0, 0, 3], 1.0)
+        self.assertAlmostEqual(h[0, 119, 3], h[0, 1, 3], places=6)  # circular in angle
+        self.assertLess(h[0, 0, 5], h[0, 0, 4])
+
+
+class Preprocessing(unittest.TestCase):
+    def test_as_preprocess_rs(self):
+        x = D.clip_normalise(np.full((1, 4, 4, 3), 255, np.uint8))
+        self.assertEqual(x.shape, (1, 3, 4, 4))
+        self.assertAlmostEqual(float(x[0, 1, 0, 0]), (1 - 0.4578275) / 0.26130258, places=5)
+        d = D.depth_normalise(np.array([[0, 5000, 12000, 10000]], np.uint16))
+        np.testing.assert_allclose(d[0, :, 0], [0.0, 0.5, 1.0, 1.0])
+
+
+class Shards(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = Path(tempfile.mkdtemp())
+        FD.write_all(cls.tmp, seed=3)
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp)
+
+    def test_fakes_pass_the_format_checks(self):
+        for p in D.views_shards(self.tmp):
+            D.validate_views(*D.read_shard(p), p)
+        for p in D.waypoint_shards(self.tmp):
+            D.validate_waypoints(*D.read_shard(p), p)
+        by = D.step_shards(self.tmp)
+        self.assertEqual(set(by), {"r2r-ce-train", "rxr-ce-train", "r2r-ce-val_seen", "r2r-ce-val_unseen"})
+        self.assertEqual(sorted(by["r2r-ce-train"]), [0, 1])
+        for d, rounds in by.items():
+            for ps in rounds.values():
+                for p in ps:
+                    D.StepShard(p)
+
+    def test_a_broken_composition_is_refused(self):
+        p = D.step_shards(self.tmp)["r2r-ce-train"][0][0]
+        a, meta = D.read_shard(p)
+        bad = dict(a)
+        bad["comp_step"] = a["comp_step"].copy()
+        last = bad["comp_step"].shape[0] - 1
+        bad["comp_step"][last] = a["comp_step"].max() + 5  # a later step
+        with self.assertRaises(D.DataError):
+            D.validate_steps(bad, meta, p)
+        bad = dict(a)
+        bad["label"] = a["label"].copy()
+        bad["label"][0] = 1  # the current node (visited)
+        with self.assertRaises(D.DataError):
+            D.validate_steps(bad, meta, p)
+
+    def test_batches_compose_node_features_as_etpnav(self):
+        """Every entry's feature from make_batch equals the sum written out from the raw arrays:
+        visited node = mean of its step's tokens, ghost = mean of the candidate tokens that saw it;
+        MV-Topo / FILD-Nav: visited node = mean of the step's 12 views, ghost = its tokens' views."""
+        sh = D.StepShard(D.step_shards(self.tmp)["r2r-ce-train"][0][0])
+        data = D.StepData([sh])
+        eps = data.batches(np.random.default_rng(0), 10 ** 6, shuffle=False)[0][:3]
+        b = D.make_batch(data, eps, 0, ("tokens", "views", "landmark"))
+        S, N, L = b["S"], b["N"], b["L"]
+        tok = np.arange(S * L, dtype=np.float64)[:, None]  # token id as its "feature"
+        got = np.zeros((S * N, 1))
+        np.add.at(got, b["comp"][0], tok[b["comp"][1]] * b["comp"][2][:, None])
+        view = np.arange(S * 12, dtype=np.float64)[:, None]
+        vgot = np.zeros((S * N, 1))
+        np.add.at(vgot, b["vcomp"][0], view[b["vcomp"][1]] * b["vcomp"][2][:, None])
+        a = sh.a
+        steps = [s for _, e in eps for s in range(sh.first[e], sh.first[e] + sh.nsteps[e])]
+        local = {s: i for i, s in enumerate(steps)}
+        for s in steps:
+            for e in range(1, int(a["n_entries"][s])):
+                rows = [k for k in range(a["comp_offsets"][s], a["comp_offsets"][s + 1]) if a["comp_entry"][k] == e]
+                want = sum(a["comp_weight"][k] * (local[a["comp_step"][k]] * L + a["comp_tok"][k]) for k in rows)
+                self.assertAlmostEqual(got[local[s] * N + e, 0], want, places=3)
+                if a["gmap_visited"][s, e]:
+                    src = local[a["comp_step"][rows[0]]]
+                    vwant = np.mean([src * 12 + j for j in range(12)])
+                else:
+                    vwant = sum(a["comp_weight"][k] * (local[a["comp_step"][k]] * 12 + a["tok_view"][a["comp_step"][k], a["comp_tok"][k]])
+                                for k in rows)
+                self.assertAlmostEqual(vgot[local[s] * N + e, 0], vwant, places=3)
+            self.assertEqual(got[local[s] * N, 0], 0.0)  # the stop entry
+        # MV-Topo nav types: 1 where a candidate token shows the view
+        for s in steps:
+            want = np.full(12, 2)
+            for t in range(int(a["tok_len"][s])):
+                if a["tok_type"][s, t] == 1:
+                    want[a["tok_view"][s, t]] = 1
+            np.testing.assert_array_equal(b["view_nav"][local[s]], want)
+
+
+class Modules(unittest.TestCase):
+    def test_planners_mask_exactly(self):
+        torch.manual_seed(0)
+        for stem in ("planner", "fild_planner"):
+            m = M.build(stem, M.arch_for(stem, "tiny")).eval()
+            B, T, N = 2, 5, 6
+            masks = torch.tensor([[1] * 6, [1, 1, 1, 1, 0, 0]])
+            visited = torch.tensor([[0, 1, 0, 1, 0, 0], [0, 1, 1, 0, 0, 0]])
+            args = [torch.randn(B, T, 768), torch.ones(B, T, dtype=torch.int64), torch.randint(0, 200, (B, N)),
+                    torch.randn(B, N, 768), torch.randn(B, N, 7), masks, visited, torch.rand(B, N, N)]
+            if stem == "fild_planner":
+                args.append(torch.randn(B, N, 512))
+            lg = m(*args)
+            bad = (visited == 1) | (masks == 0)
+            self.assertTrue(torch.all(torch.isneginf(lg[bad])))
+            self.assertTrue(torch.all(torch.isfinite(lg[~bad])))
+
+    def test_every_module_runs_its_contract(self):
+        import export_checkpoints as E
+        for stem in M.STEMS:
+            m = M.build(stem, M.arch_for(stem, "tiny")).eval()
+            contract = M.STEMS[stem][0]
+            make = E.vln_inputs(stem, m, M.arch_for(stem, "tiny"), M.tokenizer_json(M.STEMS[stem][3])[0] if M.STEMS[stem][3] else None)
+            case = make(E.SIZES[0])
+            with torch.no_grad():
+                out = m(*case)
+            out = out if isinstance(out, tuple) else (out,)
+            specs = E.CONTRACTS[contract][1]
+            self.assertEqual(len(out), len(specs), stem)
+            for o, (name, _, dims) in zip(out, specs):
+                self.assertEqual(o.dim(), len(dims), f"{stem} {name}")
+                for got, want in zip(o.shape, dims):
+                    if isinstance(want, int):
+                        self.assertEqual(got, want, f"{stem} {name}")
+
+    def test_clip_text_is_the_same_on_cut_ids(self):
+        texts = TR.ClipTexts()
+        m = M.build("clip_text", M.arch_for("clip_text", "tiny")).eval()
+        w = ["red sofa", "walk past the red sofa and stop at the tv stand in the living room"]
+        with torch.no_grad():
+            d = (m(texts.ids(w)) - m(texts.ids(w, full=True))).abs().max().item()
+        self.assertLess(d, 1e-5)
+
+    def test_early_fusion_is_a_conv_over_the_concatenation(self):
+        m = M.build("mvtopo_fusion_early", M.arch_for("mvtopo_fusion_early", "tiny")).eval()
+        rgb, s = torch.randn(3, 512), torch.relu(torch.randn(3, 64, 14, 14))
+        conv = torch.nn.Conv2d(576, m.early_sem.out_channels, 1)
+        with torch.no_grad():
+            conv.weight[:, :512, 0, 0] = m.early_rgb.weight
+            conv.weight[:, 512:] = m.early_sem.weight
+            conv.bias.copy_(m.early_sem.bias)
+            cat = torch.cat([rgb[:, :, None, None].expand(-1, -1, 14, 14), s], 1)
+            want = torch.relu(conv(cat)).amax((2, 3))
+            got = torch.relu(m.early_rgb(rgb)[:, :, None, None] + m.early_sem(s)).amax((2, 3))
+        self.assertLess((want - got).abs().max().item(), 1e-5)
+
+
+class SmokeChain(unittest.TestCase):
+    def test_all_stages_and_the_export_on_fakes(self):
+        p = subprocess.run([sys.executable, str(HERE / "train_models.py"), "all", "--smoke"], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 0, p.stdout[-4000:] + p.stderr[-4000:])
+        out = HERE.parent / "target/train-smoke/models"
+        self.assertEqual(sorted(f.stem for f in out.glob("*.onnx")), sorted(M.STEMS))
+        for stem in ("clip_text", "text_encoder", "text_encoder_rxr"):
+            self.assertTrue((out / f"{stem}.tokenizer.json").is_file(), stem)
+        logs = HERE.parent / "target/train-smoke/logs"
+        for stage in ("encoders", "waypoints", "planner"):
+            self.assertTrue((logs / f"{stage}.jsonl").is_file(), stage)
+            self.assertTrue((HERE.parent / f"target/train-smoke/plots/{stage}.png").is_file(), stage)
+        import json
+        times = json.loads((logs / "times.json").read_text())
+        self.assertEqual(set(times), {"encoders", "waypoints", "planner"})
+        for stem in M.STEMS:
+            self.assertTrue((HERE.parent / f"target/train-smoke/ckpt/{stem}.pt").is_file(), stem)
+            self.assertTrue((HERE.parent / f"target/train-smoke/ckpt/last/{stem}.pt").is_file(), stem)
+
+
+if __name__ == "__main__":
+    unittest.main()
