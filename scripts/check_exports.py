@@ -4,14 +4,17 @@
     .venv-torch/bin/python scripts/check_exports.py --out DIR [--force]
 
   1. scripts/make_fake_checkpoints.py --out DIR/checkpoints --bad   (random init, published layouts)
-  2. scripts/export_checkpoints.py {clip, bert, ddppo, etpnav} ... --record, as separate
-     processes with the command lines a user types, into DIR/models/{clip,bert,ddppo,etpnav}
+  2. scripts/export_checkpoints.py {clip, bert, ddppo, etpnav, vln} ... --record, as separate
+     processes with the command lines a user types, into DIR/models/{clip,bert,ddppo,etpnav,vln}
+     (vln: every module of the trained set, scripts/vlntrain, from random-init checkpoints in
+     train_models.py's layout)
      (the etpnav set also gets the depth encoder and OpenAI's CLIP from the ETPNav checkpoint,
      so it is a whole ETPNav model set from one file); --record writes
      `<model>.check.safetensors` beside every file: seeded inputs at two sizes of each symbolic
      axis and PyTorch's outputs (float64 run, and the float32 run as `torch32`)
   3. bad inputs: the exporter on the damaged checkpoints (a renamed key, a wrong shape, a
-     deleted key) must fail listing each of them and write nothing
+     deleted key; DD-PPO, the waypoint predictor and vln's planner) must fail listing each of
+     them and write nothing
   4. refused exports: modules whose export breaks the contract (rank, dtype, a size baked in
      by tracing, a traced branch) must be refused with nothing left in the output folder
   5. DIR/report.json: the files, the exporter's messages, and the source tokenizers' ids of a
@@ -38,7 +41,8 @@ from torch import nn  # noqa: E402
 
 import export_checkpoints as E  # noqa: E402
 
-SCRIPTS = ("check_exports.py", "export_checkpoints.py", "make_fake_checkpoints.py", "torch_layouts.py", "models_vocab.py")
+SCRIPTS = ("check_exports.py", "export_checkpoints.py", "make_fake_checkpoints.py", "torch_layouts.py", "models_vocab.py",
+           "build_models.py", "models_graph.py", "vlntrain/__init__.py", "vlntrain/nn.py", "vlntrain/models.py")
 SENTENCE = "Walk past the red sofa, turn left at the coffee table and stop by the tv stand."
 
 
@@ -176,6 +180,7 @@ def main():
         "etpnav_depth": ["ddppo", "--ckpt", paths["etpnav_ckpt"], "--out", models / "etpnav", "--record"],
         "etpnav_clip": ["clip", "--openai", paths["etpnav_ckpt"], "--tokenizer",
                         Path(paths["clip_hf"]) / "tokenizer.json", "--out", models / "etpnav", "--record"],
+        "vln": ["vln", "--ckpt", paths["vln"], "--out", models / "vln", "--record"],
     }
     commands = {}
     for name, args in jobs.items():
@@ -193,7 +198,8 @@ def main():
     for name, args, defect in (
             ("ddppo", ["ddppo", "--ckpt", paths["bad_ddppo"]], paths["defects"]["ddppo"]),
             ("waypoint", ["etpnav", "--etpnav", paths["etpnav_checkout"], "--wp-ckpt", paths["bad_waypoint"]],
-             paths["defects"]["waypoint"])):
+             paths["defects"]["waypoint"]),
+            ("vln", ["vln", "--ckpt", paths["bad_vln"], "--only", "planner"], paths["defects"]["vln"])):
         dst = out / "bad-out" / name
         p, _ = run([exp, *args, "--out", dst], expect_ok=False)
         left = sorted(x.name for x in dst.iterdir()) if dst.exists() else []
@@ -204,10 +210,18 @@ def main():
     legacy_bert_names_check(paths["bert_hf"])
 
     toks = []
+    vln_toks = out / "vln-tokenizers"
+    vln_toks.mkdir()
     for m in modules:
         if m["contract"] not in ("clip_text", "text_encoder"):
             continue
-        if m["set"] in ("clip", "etpnav") and m["contract"] == "clip_text":
+        if m["set"] == "vln":
+            # the synthetic tokenizers build_models.py writes, rebuilt here as their source
+            stem = Path(m["onnx"]).stem
+            src = vln_toks / f"{stem}.json"
+            E.V.write_json(E.VM.tokenizer_json(E.VM.STEMS[stem][3])[0], src)
+            kind = "json"
+        elif m["set"] in ("clip", "etpnav") and m["contract"] == "clip_text":
             kind, src = "json", Path(paths["clip_hf"]) / "tokenizer.json"
         elif m["set"] == "bert":
             kind, src = "json", Path(paths["bert_hf"]) / "tokenizer.json"

@@ -31,7 +31,8 @@ files' structure, key names and shapes, so the exporter runs on them exactly as 
 Tokenizers are the synthetic world's (scripts/models_vocab.py) padded to the published vocabulary
 sizes: WordPiece to 30522 with [unused*] entries, CLIP's BPE to 49408 with the start/end tokens
 at 49406/49407 as in CLIP. --bad also writes DIR/bad/*: DD-PPO and waypoint checkpoints with one
-key renamed, one tensor of a wrong shape and one key deleted.
+key renamed, one tensor of a wrong shape and one key deleted, and vln's own planner
+checkpoint (bad/vln/planner.pt) with the same three defects.
 """
 import argparse
 import json
@@ -207,6 +208,7 @@ DEFECTS = {
               "compression.1.weight", "backbone.conv1.1.bias"),
     "waypoint": ("vis_classifier.2.weight", "vis_classifier.2.weights",
                  "visual_fc_depth.1.bias", "waypoint_TRM.bert.encoder.layer.1.output.LayerNorm.bias"),
+    "vln": ("layers.0.cross.q.weight", "layers.0.cross.q.weights", "step.weight", "head.0.bias"),
 }
 
 
@@ -228,7 +230,15 @@ def write_bad(out, paths):
     w = T.torch_load(paths["etpnav_wp"])
     w = {"predictor": {"state_dict": damage(w["predictor"]["state_dict"], "", DEFECTS["waypoint"])}}
     torch.save(w, str(bad / "waypoint-defects"))
+    # vln's own planner checkpoint (train_models.py's layout) with the same three defects
+    from vlntrain import models as VM
+    ck = torch.load(str(Path(paths["vln"]) / "planner.pt"), map_location="cpu", weights_only=True)
+    ck["state_dict"] = damage(ck["state_dict"], "", DEFECTS["vln"])
+    (bad / "vln").mkdir(parents=True, exist_ok=True)
+    torch.save(ck, str(bad / "vln" / "planner.pt"))
+    assert VM.read_ckpt(bad / "vln" / "planner.pt")["stem"] == "planner"
     return {"bad_ddppo": str(bad / "ddppo-defects.pth"), "bad_waypoint": str(bad / "waypoint-defects"),
+            "bad_vln": str(bad / "vln"),
             "defects": {k: dict(zip(("renamed_from", "renamed_to", "misshaped", "deleted"), v)) for k, v in DEFECTS.items()}}
 
 

@@ -440,10 +440,9 @@ class StepShard:
         g = ~visited
         rows = [(tgt[g], ce[g], cs[g], gv[g], w[g])]
         key = tgt[visited] * self.sizes["N"] + ce[visited]
-        _, first_row = np.unique(key, return_index=True)
+        _, first_row, inverse = np.unique(key, return_index=True, return_inverse=True)
         vt, ve, vs = tgt[visited][first_row], ce[visited][first_row], cs[visited][first_row]
-        src_of = dict(zip(key.tolist(), cs[visited].tolist()))
-        if any(src_of[k] != s for k, s in zip(key.tolist(), cs[visited].tolist())):
+        if not np.array_equal(cs[visited], vs[inverse]):
             raise DataError(f"{path}: a visited node's non-zeros come from more than one step")
         rows.append((np.repeat(vt, 12), np.repeat(ve, 12), np.repeat(vs, 12), np.tile(np.arange(12), len(vt)),
                      np.full(12 * len(vt), 1.0 / 12, np.float32)))

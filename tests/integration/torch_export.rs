@@ -1,8 +1,10 @@
 //! Real checkpoint layouts through vln: scripts/check_exports.py makes random-init checkpoints
 //! in the published file layouts (CLIP ViT-B/32 and BERT folders, the DD-PPO .pth, ETPNav's
-//! ckpt.iter*.pth and waypoint predictor), exports them with scripts/export_checkpoints.py and
-//! records seeded inputs and PyTorch's outputs beside each file; here every file is loaded with
-//! `Model::load` and run with `Model::run`, and each output must be within 1e-4 of PyTorch.
+//! ckpt.iter*.pth and waypoint predictor) and in the layout of vln's own trained set
+//! (scripts/train_models.py's checkpoints of every module of scripts/vlntrain), exports them
+//! with scripts/export_checkpoints.py and records seeded inputs and PyTorch's outputs beside
+//! each file; here every file is loaded with `Model::load` and run with `Model::run`, and each
+//! output must be within 1e-4 of PyTorch.
 //!
 //! Needs .venv-torch (`bash scripts/setup.sh --torch`); without it these tests fail. The first
 //! run takes about three minutes on two cores (a rerun with unchanged scripts reuses the files).
@@ -104,8 +106,17 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     let rt = Runtime::new(RuntimeOptions::with_threads(2, 1)).expect("ONNX Runtime from .venv (bash scripts/setup.sh)");
     let modules = rep["modules"].as_array().unwrap();
     let contracts: std::collections::BTreeSet<&str> = modules.iter().map(|m| m["contract"].as_str().unwrap()).collect();
-    for c in ["clip_image", "clip_text", "depth_encoder", "text_encoder", "waypoint_predictor", "panorama_encoder", "planner"] {
+    for c in vln::models::CONTRACTS.iter().map(|c| c.name) {
         assert!(contracts.contains(c), "no export for contract {c}: {contracts:?}");
+    }
+    // the trained set: every model file a pipeline loads (stem = file name)
+    let vln_files: std::collections::BTreeSet<String> = modules
+        .iter()
+        .filter(|m| m["set"] == "vln")
+        .map(|m| Path::new(m["onnx"].as_str().unwrap()).file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    for f in VLN_FILES {
+        assert!(vln_files.contains(*f), "the vln set has no {f}.onnx: {vln_files:?}");
     }
     let mut rows = Vec::new();
     let mut failures = Vec::new();
@@ -113,7 +124,8 @@ fn exported_checkpoints_match_pytorch_through_vln() {
         let onnx = PathBuf::from(m["onnx"].as_str().unwrap());
         let model = Model::load(&rt, &onnx, None).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(model.contract.name, m["contract"].as_str().unwrap(), "{}", onnx.display());
-        assert_eq!(model.meta("vln.size"), Some("checkpoint"), "{}", onnx.display());
+        let set = m["set"].as_str().unwrap();
+        assert_eq!(model.meta("vln.size"), Some(if set == "vln" { "trained" } else { "checkpoint" }), "{}", onnx.display());
         let (st, meta) = read_safetensors(Path::new(m["check"].as_str().unwrap()));
         let cases: usize = meta["cases"].parse().unwrap();
         assert!(cases >= 2, "{}: {cases} cases (two sizes of every axis are needed)", onnx.display());
@@ -137,7 +149,6 @@ fn exported_checkpoints_match_pytorch_through_vln() {
                 *e = (e.0.max(d), e.1.max(d32));
             }
         }
-        let set = m["set"].as_str().unwrap();
         let file = onnx.file_name().unwrap().to_string_lossy().into_owned();
         for (name, (d, d32)) in worst {
             if d.is_nan() || d > TOL {
@@ -153,7 +164,7 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     assert!(failures.is_empty(), "outputs further than {TOL} from PyTorch: {failures:?}");
 
     // and `vln models check` accepts every exported set as it stands
-    for set in ["clip", "bert", "ddppo", "etpnav"] {
+    for set in ["clip", "bert", "ddppo", "etpnav", "vln"] {
         let dir = check_out().join("models").join(set);
         let reports = check_dir(&dir, &RuntimeOptions::with_threads(2, 1)).unwrap();
         assert!(!reports.is_empty(), "{}", dir.display());
@@ -174,15 +185,16 @@ fn export_contracts_agree_with_vln() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table: Value = serde_json::from_slice(&o.stdout).unwrap();
     let table = table.as_object().unwrap();
-    assert_eq!(table.len(), 7, "{table:?}");
+    assert_eq!(table.len(), vln::models::CONTRACTS.len(), "every contract: {table:?}");
     for (name, spec) in table {
         let c = vln::models::contract(name).unwrap_or_else(|| panic!("exporter contract {name} is not vln's"));
         for (kind, ours) in [("inputs", c.inputs), ("outputs", c.outputs)] {
             let theirs = spec[kind].as_array().unwrap();
-            let ours: Vec<_> = ours.iter().filter(|s| !s.optional).collect();
             assert_eq!(theirs.len(), ours.len(), "{name} {kind}");
             for (t, s) in theirs.iter().zip(ours) {
                 assert_eq!(t[0].as_str().unwrap(), s.name, "{name} {kind}");
+                let optional = t.get(3).and_then(|v| v.as_str()) == Some("optional");
+                assert_eq!(optional, s.optional, "{name} {kind} {}: optional", s.name);
                 let dt = match s.dtype {
                     DType::F32 => "f32",
                     DType::I64 => "i64",
@@ -209,7 +221,7 @@ fn export_contracts_agree_with_vln() {
 fn export_refuses_bad_checkpoints_and_broken_exports() {
     let rep = report();
     let bad = rep["bad"].as_array().unwrap();
-    assert_eq!(bad.len(), 2);
+    assert_eq!(bad.len(), 3, "DD-PPO, the waypoint predictor, vln's planner");
     for b in bad {
         let case = b["case"].as_str().unwrap();
         let err = b["stderr"].as_str().unwrap();
@@ -258,7 +270,7 @@ fn export_refuses_bad_checkpoints_and_broken_exports() {
 fn exported_tokenizers_match_their_sources() {
     let rep = report();
     let toks = rep["tokenizers"].as_array().unwrap();
-    assert_eq!(toks.len(), 4, "clip_text (HF and ETPNav's), the BERT and the ETPNav text encoders: {toks:?}");
+    assert_eq!(toks.len(), 7, "clip_text (HF, ETPNav's, vln's), the BERT and ETPNav text encoders, vln's two: {toks:?}");
     for t in toks {
         let onnx = PathBuf::from(t["onnx"].as_str().unwrap());
         let tok = TextTokenizer::for_model(&onnx, t["contract"].as_str().unwrap(), 80).unwrap();
@@ -266,6 +278,44 @@ fn exported_tokenizers_match_their_sources() {
         let want: Vec<i64> = t["ids"].as_array().unwrap().iter().map(|v| v.as_i64().unwrap()).collect();
         assert_eq!(ids, want, "{}: vln's ids differ from {}", onnx.display(), t["source"]);
         assert!(!tok.tokens(t["text"].as_str().unwrap()).unwrap().iter().any(|s| s == "[UNK]"));
+    }
+}
+
+/// The model files of vln's trained set (scripts/vlntrain/models.py STEMS).
+const VLN_FILES: &[&str] = &[
+    "clip_image", "clip_text", "dinov2", "semantic_encoder", "depth_encoder", "landmark_scorer", "waypoint_predictor",
+    "fild_waypoint_predictor", "fild_waypoint_predictor_rgbd", "text_encoder", "text_encoder_rxr", "panorama_encoder",
+    "planner", "fild_planner", "mvtopo_fusion", "mvtopo_fusion_late_avg", "mvtopo_fusion_early", "mvtopo_fusion_none",
+    "mvtopo_panorama_encoder",
+];
+
+/// The vln set (random init in train_models.py's checkpoint layout, exported as the trained
+/// set is) runs every learned pipeline end to end: ETPNav (R2R-CE and RxR-CE, so both text
+/// encoders), FILD-Nav with both landmark switches on and with the `rgbd` waypoint predictor,
+/// and MV-Topo with each fusion variant.
+#[test]
+fn exported_vln_set_runs_every_pipeline() {
+    let models = check_out().join("models/vln");
+    let t = tempfile::tempdir().unwrap();
+    let r2r = vec![crate::support::tiny_data().join("r2r-ce/val_unseen.mcap")];
+    let both = crate::support::tiny_files();
+    let m = models.display();
+    for (name, files, agent) in [
+        ("etp", &both, format!("name = \"etpnav\"\nmodels = \"{m}\"\nwaypoints = \"model\"\nplanner = \"model\"")),
+        ("fild", &r2r, format!("name = \"fild-nav\"\nmodels = \"{m}\"")),
+        ("fild_rgbd", &r2r, format!("name = \"fild-nav\"\nmodels = \"{m}\"\n[agent.landmarks]\nwaypoint = false")),
+        ("mv_late", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"")),
+        ("mv_avg", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"\nsemantic_pool = \"avg\"")),
+        ("mv_early", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"\nfusion = \"early\"")),
+        ("mv_none", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"\nfusion = \"none\"")),
+    ] {
+        let cfg = crate::support::write_eval_config(t.path(), &format!("vln_{name}"), files, &agent, "[metrics]\nmax_steps = 40\n");
+        let (_, recs) = crate::support::eval_run(&cfg, &[]);
+        assert!(!recs.is_empty(), "{name}");
+        for r in &recs {
+            assert!(r.metrics.is_some() && r.excluded.is_none(), "{name} {}: {:?}", r.episode_id, r.excluded);
+            assert!(!r.agent["steps"].as_array().unwrap().is_empty(), "{name} {}: no planning step", r.episode_id);
+        }
     }
 }
 
