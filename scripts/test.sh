@@ -11,6 +11,9 @@ bash scripts/setup.sh --torch  # .venv-torch too: tests/integration/torch_export
 printf '\n== cargo test\n'
 cargo test --release
 
+printf '\n== training code (scripts/vlntrain) on fake shards, and the smoke chain\n'
+.venv-torch/bin/python scripts/test_vlntrain.py
+
 printf '\n== independent reader over the bundled data\n'
 .venv/bin/python scripts/check_format.py episodes
 

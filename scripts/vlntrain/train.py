@@ -88,8 +88,12 @@ class Schedule:
             g["lr"] = self.lr * f
 
 
-def adamw(params, lr):
-    return torch.optim.AdamW([p for p in params if p.requires_grad], lr=lr, weight_decay=0.01)
+def adamw(params, lr, weight_decay=0.01):
+    """AdamW; no weight decay on vectors and scalars (biases, norms, the logit scale)."""
+    params = [p for p in params if p.requires_grad]
+    decay = [p for p in params if p.dim() >= 2]
+    rest = [p for p in params if p.dim() < 2]
+    return torch.optim.AdamW([{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}], lr=lr)
 
 
 def clip_grads(params, norm=1.0):
