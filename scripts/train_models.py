@@ -19,7 +19,9 @@ accuracy for the planners; never val_unseen) and target/train/ckpt/last/<stem>.p
 loss to target/train/logs/<stage>.jsonl, plots docs/training/<stage>.png, adds its wall times
 to target/train/logs/times.json, and exports its modules with
 `export_checkpoints.py vln --ckpt target/train/ckpt --out models/trained --only ...` (the vln
-side records the next stage's data with them). The encoders are frozen after their stage.
+side records the next stage's data with them; the encoders stage also writes the R2R / RxR
+tokenizer.json files there, which the step shards' instr_ids need). The encoders are frozen
+after their stage.
 
 --budget NAME=STEPS sets optimiser steps (names: clip, dinov2, semantic_encoder, depth_encoder,
 landmark_scorer, landmark_panoramas, waypoints, planner). --data-cmd KIND=CMD runs CMD (a shell
@@ -100,6 +102,17 @@ def vln_check(a):
     return True
 
 
+def write_text_tokenizers(out):
+    """The R2R / RxR tokenizer.json files beside where their text encoders will be: vln tokenises
+    the step shards' instructions (instr_ids) with them before the planner stage has exported
+    its text encoders. They are build_models.py's synthetic tokenizers, which the planner stage
+    trains on and its export writes again (the same files)."""
+    import models_vocab as V
+    out.mkdir(parents=True, exist_ok=True)
+    for stem in ("text_encoder", "text_encoder_rxr"):
+        V.write_json(M.tokenizer_json(M.STEMS[stem][3])[0], out / f"{stem}.tokenizer.json")
+
+
 def run_stage(a, cfg, stage, rounds=None):
     t0 = time.time()
     if rounds is not None:
@@ -107,6 +120,8 @@ def run_stage(a, cfg, stage, rounds=None):
     TR.STAGES[stage](cfg)
     secs = time.time() - t0
     exp = 0.0 if a.no_export else export(a, M.STAGE_STEMS[stage])
+    if stage == "encoders" and not a.no_export:
+        write_text_tokenizers(a.out)
     return secs, exp
 
 
