@@ -117,6 +117,7 @@ def run_stage(a, cfg, stage, rounds=None):
     t0 = time.time()
     if rounds is not None:
         cfg.rounds = rounds
+        cfg.tag = f".round{max(rounds)}" if a.dagger else ""
     TR.STAGES[stage](cfg)
     secs = time.time() - t0
     exp = 0.0 if a.no_export else export(a, M.STAGE_STEMS[stage])

@@ -48,6 +48,7 @@ class Config:
     rounds: list = None  # DAgger rounds of the step shards (None: all)
     val_views: int = 384
     val_panoramas: int = 256
+    tag: str = ""  # appended to the stage's log, plot and times names (DAgger rounds: ".round1")
 
     def __post_init__(self):
         if self.smoke:
@@ -107,7 +108,7 @@ class Stage:
         self.cfg, self.name = cfg, name
         seed_all(cfg.seed, cfg.threads)
         self.rng = np.random.default_rng(cfg.seed)
-        self.log = Log(cfg.logs, name)
+        self.log = Log(cfg.logs, name + cfg.tag)
         self.timer = Timer()
         self.t0 = time.time()
         self.archs = {}
@@ -127,8 +128,9 @@ class Stage:
 
     def finish(self, modules_s, phases=None, extra=None):
         total = time.time() - self.t0
-        Times(self.cfg.logs / "times.json").set_stage(self.name, total, modules_s, phases, extra)
-        png = plot(self.log.path, self.cfg.plots / f"{self.name}.png", title=f"vln trained set: {self.name} stage")
+        tagged = self.name + self.cfg.tag
+        Times(self.cfg.logs / "times.json").set_stage(tagged, total, modules_s, phases, extra)
+        png = plot(self.log.path, self.cfg.plots / f"{tagged}.png", title=f"vln trained set: {tagged} stage")
         print(f"train[{self.name}]: {total:.1f} s; log {self.log.path}; curves {png}", flush=True)
         return total
 
