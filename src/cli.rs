@@ -121,6 +121,9 @@ pub enum TrainDataCommand {
         /// The oracle planner's stop distance, metres.
         #[arg(long, default_value_t = 1.5)]
         stop_distance: f64,
+        /// Also record the waypoint predictors' inputs and targets per step (wp_*).
+        #[arg(long)]
+        waypoint_features: bool,
         #[arg(long, default_value = "steps")]
         prefix: String,
         #[arg(long)]

@@ -68,6 +68,9 @@ pub struct StepsOptions {
     pub threads: usize,
     /// The oracle planner's stop distance (its `oracle_stop_distance`).
     pub stop_distance: f64,
+    /// Also record the waypoint predictors' inputs and targets per step (`wp_*`, clockwise):
+    /// FILD-Nav's landmark-guided predictor needs the episode's landmark state.
+    pub waypoint_features: bool,
 }
 
 /// One recorded planning step.
@@ -89,6 +92,11 @@ struct StepRecord {
     comp: Vec<(i16, i32, i16, f32)>,
     label: i16,
     executed: i16,
+    /// With `waypoint_features`: clockwise depth features, DINOv2 features, F_U, targets.
+    wp_depth: Vec<f32>,
+    wp_dino: Vec<f32>,
+    wp_landmark: Vec<f32>,
+    wp_target: Vec<u8>,
 }
 
 /// One recorded episode.
@@ -106,6 +114,8 @@ struct Recorders {
     landmarks: Arc<LandmarkScorer>,
     text_r2r: Arc<TextTokenizer>,
     text_rxr: Option<Arc<TextTokenizer>>,
+    /// DINOv2, when the waypoint predictors' inputs are recorded.
+    dino: Option<Arc<ViewEncoder>>,
 }
 
 /// The observer of one episode.
@@ -172,6 +182,17 @@ impl StepObserver for Recorder<'_> {
             rec.view_sem_max.extend(m);
         }
         rec.view_landmark = lm_cc.concat();
+        if let Some(dino) = &r.dino {
+            let depth_cw = obs.pano.features(env, &r.depth, obs.cache)?;
+            rec.wp_depth = depth_cw.iter().flat_map(|f| f.as_f32().unwrap_or(&[]).iter().copied()).collect();
+            rec.wp_dino = flat(&obs.pano.features(env, dino, obs.cache)?, 768)?;
+            rec.wp_landmark = lm.features.clone();
+            let here = env.pose().position;
+            rec.wp_target = super::views::waypoint_grid(env.capture(), env.map(), here, obs.pano.heading);
+            if rec.wp_depth.len() != VIEWS * DEPTH * 16 || rec.wp_landmark.len() != VIEWS * LANDMARK {
+                return Err(err("a waypoint input has the wrong size"));
+            }
+        }
         if rec.view_depth.len() != VIEWS * DEPTH || rec.view_sem_avg.len() != VIEWS * SEM || rec.view_landmark.len() != VIEWS * LANDMARK {
             return Err(err("a view feature has the wrong width"));
         }
@@ -284,6 +305,7 @@ fn build(opts: &StepsOptions) -> Result<(Arc<Pipeline>, Recorders, BuildContext)
         landmarks,
         text_r2r: tok("text_encoder", crate::models::tokenize::R2R_MAX_TOKENS)?,
         text_rxr,
+        dino: if opts.waypoint_features { Some(md.encoder("dinov2", "dinov2", ViewInput::ImagenetRgb)?) } else { None },
     };
     Ok((pipeline, rec, ctx))
 }
@@ -363,6 +385,12 @@ fn write_shard(path: &Path, eps: &[EpisodeRecord], pad_id: i32) -> Result<usize,
             (0..n).flat_map(move |i| (0..n).map(move |j| if i < k && j < k { r.pair[i * k + j] } else { 0.0 }))
         }),
     )?;
+    if steps.iter().all(|r| !r.wp_target.is_empty()) {
+        sh.put_f16("wp_depth", &[s, VIEWS, DEPTH, 4, 4], steps.iter().flat_map(|r| r.wp_depth.iter().copied()))?;
+        sh.put_f16("wp_dino", &[s, VIEWS, 768], steps.iter().flat_map(|r| r.wp_dino.iter().copied()))?;
+        sh.put_f16("wp_landmark", &[s, VIEWS, LANDMARK], steps.iter().flat_map(|r| r.wp_landmark.iter().copied()))?;
+        sh.put("wp_target", &[s, 120, 12], steps.iter().flat_map(|r| r.wp_target.iter().copied()))?;
+    }
     sh.put("label", &[s], steps.iter().map(|r| r.label))?;
     sh.put("executed", &[s], steps.iter().map(|r| r.executed))?;
     // composition: the global step index of a token's step
