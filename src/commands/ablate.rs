@@ -13,6 +13,9 @@ pub fn ablate(args: AblateArgs) -> anyhow::Result<ExitStatus> {
     if let Some(t) = &outcome.paper_table {
         outln!("{}", t.markdown());
     }
+    if !outcome.summary.differences.is_empty() {
+        outln!("{}", vln::report::ablation::difference_table(&outcome.summary).markdown());
+    }
     outln!("{} variants; ablation in {}", outcome.summary.variants.len(), outcome.dir.display());
     Ok(ExitStatus::Success)
 }

@@ -108,6 +108,36 @@ fn metric_columns(result: &AblationSummary, layout: Option<&PaperTable>) -> Vec<
 }
 
 
+/// Each variant minus the base (first) variant, per split: the mean paired difference of SR,
+/// SPL, OSR, nDTW (points) and NE, TL (metres) with its paired bootstrap 95 % interval, and the
+/// episodes whose success flipped.
+pub fn difference_table(result: &AblationSummary) -> Table {
+    let base = result.differences.first().map(|d| d.base.clone()).unwrap_or_default();
+    let mut t = Table::new(
+        format!("{}: each variant minus `{base}` (paired over the same episodes, 95 % paired bootstrap intervals)", result.name),
+        ["Variant", "Split", "Episodes", "ΔSR", "ΔSPL", "ΔOSR", "ΔnDTW", "ΔNE", "ΔTL", "gained / lost"],
+    );
+    for d in &result.differences {
+        let cell = |m: &str, scale: f64, digits: usize| {
+            d.metrics.get(m).map_or("–".to_string(), |p| format!("{:+.*} [{:+.*}, {:+.*}]", digits, p.mean * scale, digits, p.ci95[0] * scale, digits, p.ci95[1] * scale))
+        };
+        t.push([
+            d.variant.clone(),
+            format!("{} {}", d.dataset, d.split),
+            d.episodes.to_string(),
+            cell("SR", 100.0, 1),
+            cell("SPL", 100.0, 1),
+            cell("OSR", 100.0, 1),
+            cell("nDTW", 100.0, 1),
+            cell("NE", 1.0, 2),
+            cell("TL", 1.0, 2),
+            format!("{} / {}", d.gained, d.lost),
+        ]);
+    }
+    t.note("Rates in points, NE and TL in m. An interval that excludes 0 is a difference the episodes support; gained / lost count the episodes whose success flipped.");
+    t
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -153,6 +183,7 @@ mod tests {
     fn check_marks_for_booleans_values_for_the_rest() {
         let result = AblationSummary {
             format_version: FormatVersion::CURRENT,
+            differences: vec![],
             name: "abl".into(),
             base: "base.toml".into(),
             paper: None,

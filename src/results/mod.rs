@@ -254,6 +254,25 @@ pub struct AblationSummary {
     #[serde(default)]
     pub metrics: Vec<String>,
     pub variants: Vec<VariantSummary>,
+    /// Every variant against the first (the base row), paired over the episodes both scored.
+    #[serde(default)]
+    pub differences: Vec<VariantDifference>,
+}
+
+/// One variant minus the base variant on one split: per metric the mean paired difference and
+/// its paired bootstrap 95 % interval (rates as fractions, TL and NE in metres).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct VariantDifference {
+    pub variant: String,
+    pub base: String,
+    pub dataset: String,
+    pub split: String,
+    /// Episodes both scored.
+    pub episodes: usize,
+    /// Episodes whose success flipped from failure to success, and back.
+    pub gained: usize,
+    pub lost: usize,
+    pub metrics: BTreeMap<String, crate::metrics::PairedDifference>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]

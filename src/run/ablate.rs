@@ -12,7 +12,7 @@ use super::folder::{create_unique, FolderError};
 use super::progress::Reporter;
 use crate::agents;
 use crate::report::paper::{self, PaperError, Provenance, VariantRun};
-use crate::report::{ablation::ablation_table, write_tables, Table};
+use crate::report::{ablation::{ablation_table, difference_table}, write_tables, Table};
 use crate::results::{self, AblationSummary, FormatVersion, ResultsError, VariantSummary};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -294,8 +294,10 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
             summary: outcome.summary,
         });
     }
+    let differences = variant_differences(&variants)?;
     let summary = AblationSummary {
         format_version: FormatVersion::CURRENT,
+        differences,
         name: ablation.name.clone(),
         base: ablation.base_name(),
         paper: reference.as_ref().map(|(p, _)| p.paper.name.clone()),
@@ -306,11 +308,59 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
     results::io::write_json(&dir.join(ABLATION_FILE), &summary)?;
     let table = ablation_table(&summary, reference.as_ref().map(|(_, t)| t));
     write_tables(&dir, "table", &table)?;
+    if !summary.differences.is_empty() {
+        write_tables(&dir, "differences", &difference_table(&summary))?;
+    }
     let paper_table = reference.as_ref().map(|(p, t)| beside_paper(&summary, &p.paper, t));
     if let Some(pt) = &paper_table {
         write_tables(&dir, "paper", pt)?;
     }
     Ok(AblateOutcome { dir, summary, table, paper_table })
+}
+
+/// The metrics whose paired differences an ablation reports.
+pub const DIFFERENCE_METRICS: [&str; 6] = ["SR", "SPL", "OSR", "NE", "nDTW", "TL"];
+
+fn metric_of(m: &crate::metrics::EpisodeMetrics, name: &str) -> f64 {
+    match name {
+        "SR" => m.sr,
+        "SPL" => m.spl,
+        "OSR" => m.osr,
+        "NE" => m.ne,
+        "nDTW" => m.ndtw,
+        _ => m.tl,
+    }
+}
+
+/// Every variant against the first, per (dataset, split), paired over the episodes both
+/// scored, with the base's seed and bootstrap size.
+pub fn variant_differences(variants: &[VariantSummary]) -> Result<Vec<crate::results::VariantDifference>, AblateError> {
+    use crate::results::{EpisodeKey, EpisodeRecord, VariantDifference};
+    let Some((base, rest)) = variants.split_first() else { return Ok(Vec::new()) };
+    let load = |v: &VariantSummary| -> Result<BTreeMap<EpisodeKey, EpisodeRecord>, AblateError> {
+        let recs = results::io::read_records_checked(&v.run_dir.join(results::EPISODES_FILE), Some(&v.summary.config_hash))?;
+        Ok(recs.into_iter().filter(|r| r.metrics.is_some()).map(|r| (r.key(), r)).collect())
+    };
+    let base_recs = load(base)?;
+    let resamples = base.summary.rows.first().map_or(crate::metrics::aggregate::BOOTSTRAP_RESAMPLES, |r| r.summary.bootstrap_resamples.max(1));
+    let mut out = Vec::new();
+    for v in rest {
+        let recs = load(v)?;
+        let mut splits: Vec<(String, String)> = base.summary.rows.iter().filter(|r| r.language.is_none()).map(|r| (r.dataset.clone(), r.split.clone())).collect();
+        splits.dedup();
+        for (dataset, split) in splits {
+            let pairs: Vec<(&EpisodeRecord, &EpisodeRecord)> =
+                base_recs.iter().filter(|(k, _)| k.0 == dataset && k.1 == split).filter_map(|(k, a)| recs.get(k).map(|b| (a, b))).collect();
+            let mut metrics = BTreeMap::new();
+            for name in DIFFERENCE_METRICS {
+                let (a, b): (Vec<f64>, Vec<f64>) = pairs.iter().filter_map(|(a, b)| Some((metric_of(a.metrics.as_ref()?, name), metric_of(b.metrics.as_ref()?, name)))).unzip();
+                metrics.insert(name.to_string(), crate::metrics::paired_difference(&a, &b, base.summary.seed, resamples));
+            }
+            let flip = |from: bool| pairs.iter().filter(|(a, b)| a.succeeded() == Some(from) && b.succeeded() == Some(!from)).count();
+            out.push(VariantDifference { variant: v.name.clone(), base: base.name.clone(), dataset, split, episodes: pairs.len(), gained: flip(false), lost: flip(true), metrics });
+        }
+    }
+    Ok(out)
 }
 
 /// The ablation beside a paper table.

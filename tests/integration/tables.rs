@@ -237,6 +237,17 @@ stop = 0.1
     // `vln table` lays the same ablation beside the paper again, in LaTeX too.
     let tex = vln_ok(&["table", "--run", dir.to_str().unwrap(), "--format", "tex"]);
     assert!(tex.contains("\\begin{table}") && tex.contains("this run: near"), "{tex}");
+
+    // Each variant against the first, paired over the same episodes: the random agent loses
+    // successes the oracle had, and its interval excludes 0.
+    let random: Vec<_> = a.differences.iter().filter(|d| d.variant == "random" && d.base == "near").collect();
+    assert_eq!(random.len(), 2, "{:?}", a.differences);
+    let r2r = random.iter().find(|d| d.dataset == "r2r-ce").unwrap();
+    assert_eq!(r2r.episodes, 8);
+    let sr = &r2r.metrics["SR"];
+    assert!(sr.mean < 0.0 && sr.ci95[1] < 0.0 && r2r.lost > 0, "{r2r:?}");
+    let diff = std::fs::read_to_string(dir.join("differences.md")).unwrap();
+    assert!(diff.contains("minus `near`") && diff.contains("| random"), "{diff}");
 }
 
 #[test]
