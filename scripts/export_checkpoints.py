@@ -255,13 +255,68 @@ def masked_logits_problems(logits, masks, visited):
     return problems
 
 
+FP16_MIN_ELEMENTS = 1024  # float initializers at least this large are stored as float16
+
+
+def weights_to_float16(model, min_elements=FP16_MIN_ELEMENTS):
+    """Store every float32 initializer of at least `min_elements` values as float16, read
+    through a Cast to float32 under its original name (so every node, and the contract's
+    float32 inputs and outputs, stay as they are). Each converted initializer must already be
+    a float16 value (export(fp16=True) rounds the module before tracing): one that is not is a
+    constant the tracer derived from the weights, which the PyTorch reference would not share,
+    and the export is refused. Returns (initializers converted, values converted, values left
+    float32)."""
+    from onnx import helper, numpy_helper
+    g = model.graph
+    taken = {i.name for i in g.initializer} | {v.name for v in g.input} | {o for n in g.node for o in n.output}
+    keep, casts, n_conv, v_conv, v_left = [], [], 0, 0, 0
+    for init in g.initializer:
+        if init.data_type != onnx.TensorProto.FLOAT:
+            keep.append(init)
+            continue
+        arr = numpy_helper.to_array(init)
+        if arr.size < min_elements:
+            keep.append(init)
+            v_left += arr.size
+            continue
+        half = arr.astype(np.float16)
+        if not np.array_equal(half.astype(np.float32), arr):
+            raise ExportRefused(f"initializer `{init.name}` {list(arr.shape)} is not float16-exact: a constant derived "
+                                f"from the weights while tracing (only parameters are rounded before the export)")
+        name = init.name + "__fp16"
+        while name in taken:
+            name += "_"
+        taken.add(name)
+        keep.append(numpy_helper.from_array(half, name))
+        casts.append(helper.make_node("Cast", [name], [init.name], to=onnx.TensorProto.FLOAT, name=f"{name}__cast"))
+        n_conv += 1
+        v_conv += arr.size
+    del g.initializer[:]
+    g.initializer.extend(keep)
+    nodes = casts + list(g.node)
+    del g.node[:]
+    g.node.extend(nodes)
+    return n_conv, v_conv, v_left
+
+
+def prepare_fp16(module):
+    """A copy of `module` with BatchNorm folded into its convolutions and every weight rounded
+    to float16: what the float16 file computes, and the reference it is checked against."""
+    from vlntrain.nn import fold_batchnorm, round_to_float16
+    return round_to_float16(fold_batchnorm(copy.deepcopy(module).eval()))
+
+
 def export(module, contract, path, make_inputs, variant="", meta=None, reference=None, record=False, sizes=None,
-           optional=()):
+           optional=(), fp16=False):
     """Export `module` to `path` under `contract`: trace at the first size, check the file
     against the contract, run it in onnxruntime at every size against PyTorch (and, where
     given, `reference`: the original computation the wrapper stands for), then rename.
     `optional`: the contract's optional inputs this export has (its forward takes them, in
-    contract order, after the required ones); `make_inputs` makes exactly those inputs."""
+    contract order, after the required ones); `make_inputs` makes exactly those inputs.
+    `fp16`: weights stored as float16 (weights_to_float16); the module is first rounded the
+    same way (prepare_fp16), and that rounded module is PyTorch's side of the agreement check."""
+    if fp16:
+        module = prepare_fp16(module)
     ins, outs = contract_inputs(contract, optional), CONTRACTS[contract][1]
     names_in, names_out = [s[0] for s in ins], [s[0] for s in outs]
     dynamic = {n: {ax: d for ax, d in enumerate(dims) if isinstance(d, str)} for n, _, dims, *_ in ins + outs}
@@ -279,8 +334,13 @@ def export(module, contract, path, make_inputs, variant="", meta=None, reference
                               dynamic_axes=dynamic, opset_version=18, do_constant_folding=True, dynamo=False)
         m = onnx.load(str(tmp))
         params = sum(int(np.prod(t.dims)) for t in m.graph.initializer)
+        weights = {}
+        if fp16:
+            n_conv, v_conv, v_left = weights_to_float16(m)
+            weights = {"vln.weights": f"float16 ({v_conv} values in {n_conv} initializers; {v_left} values in "
+                                      f"initializers under {FP16_MIN_ELEMENTS} values stay float32)"}
         for k, v in {"vln.contract": contract, "vln.size": "checkpoint", "vln.variant": variant or "default",
-                     "vln.parameters": str(params), **(meta or {})}.items():
+                     "vln.parameters": str(params), **weights, **(meta or {})}.items():
             p = m.metadata_props.add()
             p.key, p.value = k, str(v)
         onnx.save(m, str(tmp))
@@ -351,7 +411,7 @@ def export(module, contract, path, make_inputs, variant="", meta=None, reference
     shown = "; ".join(", ".join(f"{k}={v}" for k, v in symbol_sizes(contract, s).items()) for s in sizes)
     print(f"export_checkpoints: {path} ({params:,} parameters) matches PyTorch at sizes {shown}: "
           f"max abs difference {diffs}", flush=True)
-    return {"vs_float64": worst, "vs_float32": worst32}
+    return {"vs_float64": worst, "vs_float32": worst32, "bytes": path.stat().st_size, "parameters": params}
 
 
 def symbol_sizes(contract, size):
@@ -845,25 +905,116 @@ def vln_inputs(stem, module, arch, tok_json):
     raise ExportRefused(f"{stem}: no input maker for contract {contract}")
 
 
+def vln_targets(a, d):
+    """The (set, stem) checkpoints to export: --only SET or SET/STEM (default: every file of
+    the tree, models.file_homes())."""
+    homes = VM.file_homes()
+    if not a.only:
+        return list(homes)
+    out = []
+    for item in a.only:
+        st, _, stem = item.partition("/")
+        if st not in VM.SETS:
+            fail(f"vln: --only {item}: no set `{st}` (sets: {', '.join(VM.SETS)}; SET or SET/STEM)")
+        stems = [stem] if stem else VM.SETS[st]
+        bad = [x for x in stems if x not in VM.SETS[st]]
+        if bad:
+            fail(f"vln: --only {item}: set `{st}` has no {', '.join(bad)} (it has {', '.join(VM.SETS[st])})")
+        out += [(st, x) for x in stems if (st, x) not in out]
+    return out
+
+
+def link_tree(out):
+    """Every folder of models.FOLDERS with a relative symlink for each file it shares (the model,
+    and a text model's <stem>.tokenizer.json, whose real copy is in shared/), where the file
+    exists; .onnx / .tokenizer.json entries a folder should not have are removed (each folder
+    holds exactly what its agent variant loads). Returns the links made."""
+    homes = VM.file_homes()
+    made = []
+    for folder, files in VM.FOLDERS.items():
+        fd = out / folder
+        fd.mkdir(parents=True, exist_ok=True)
+        want = {}
+        for stem, src in files.items():
+            home = homes[(src, stem)]
+            want[f"{stem}.onnx"] = None if home == folder else f"../{home}/{stem}.onnx"
+            if stem in VM.TOKENIZER_STEMS and folder != "shared":
+                want[f"{stem}.tokenizer.json"] = f"../shared/{stem}.tokenizer.json"
+        if folder == "shared":  # the real tokenizer files, whichever text models the tree has
+            want.update({f"{stem}.tokenizer.json": None for stem in VM.TOKENIZER_STEMS})
+        for p in sorted(fd.iterdir()):
+            if (p.name.endswith(".onnx") or p.name.endswith(".tokenizer.json")) and p.name not in want:
+                p.unlink()
+                print(f"export_checkpoints: removed {p} (not a file of `{folder}`)", flush=True)
+        for name, target in want.items():
+            p = fd / name
+            if target is None:
+                continue
+            if not (fd / target).exists():
+                if p.is_symlink():
+                    p.unlink()
+                continue
+            if p.is_symlink() and os.readlink(p) == target:
+                continue
+            if p.is_symlink() or p.exists():
+                p.unlink()
+            os.symlink(target, p)
+            made.append(str(p))
+    return made
+
+
+def tree_sizes(out):
+    """Bytes of every regular file of the tree (symlinks count nothing: the set on disk), the
+    agreement-check recordings (*.check.safetensors) apart."""
+    files, checks = {}, 0
+    for p in sorted(out.rglob("*")):
+        if p.is_symlink() or not p.is_file():
+            continue
+        if p.name.endswith(".check.safetensors"):
+            checks += p.stat().st_size
+            continue
+        files[str(p.relative_to(out))] = p.stat().st_size
+    return files, checks
+
+
+def size_summary(out):
+    files, checks = tree_sizes(out)
+    total = sum(files.values())
+    print(f"export_checkpoints: the model tree {out} on disk (symlinks not counted):", flush=True)
+    for k, v in files.items():
+        print(f"  {v / 1e6:8.3f} MB  {k}")
+    print(f"  {total / 1e6:8.3f} MB  total ({len(files)} files)" +
+          (f"; agreement recordings (*.check.safetensors, not part of the set) {checks / 1e6:.1f} MB" if checks else ""),
+          flush=True)
+    return files, total
+
+
 def export_vln(a, out):
-    """Checkpoints of scripts/train_models.py (DIR/<stem>.pt, format vlntrain/1: stem, contract,
-    variant, architecture, state dict) -> OUT/<stem>.onnx with vln.size = trained, and the
-    synthetic tokenizer.json (build_models.py's) beside each text model."""
+    """Checkpoints of scripts/train_models.py (DIR/<set>/<stem>.pt, format vlntrain/1: stem,
+    contract, variant, architecture, state dict) -> the tree OUT/<folder>/<stem>.onnx of
+    models.FOLDERS (one folder per agent variant; each file exported once, into the first
+    folder that has it, and linked from the others), float16 weights, vln.size = trained; the
+    synthetic tokenizer.json files (build_models.py's) in OUT/shared and linked beside every
+    text model."""
     if not a.ckpt:
         fail("vln: --ckpt DIR (target/train/ckpt, written by scripts/train_models.py) is required")
     d = Path(a.ckpt)
     if not d.is_dir():
         fail(f"vln: {d} is not a folder")
-    stems = a.only or list(VM.STEMS)
-    unknown = [s for s in stems if s not in VM.STEMS]
-    if unknown:
-        fail(f"vln: {', '.join(unknown)}: not vln model files (known: {', '.join(VM.STEMS)})")
-    missing = [s for s in stems if not (d / f"{s}.pt").is_file()]
+    targets = vln_targets(a, d)
+    missing = [f"{st}/{s}" for st, s in targets if not (d / st / f"{s}.pt").is_file()]
     if missing:
-        fail(f"vln: {d} lacks the checkpoints of {', '.join(missing)} ({'given with --only' if a.only else 'a whole model set needs all of them; --only NAME exports some'})")
+        fail(f"vln: {d} lacks the checkpoints {', '.join(missing)} ({'given with --only' if a.only else 'the whole tree needs all of them; --only SET[/STEM] exports some'})")
+    homes = VM.file_homes()
     res, toks = {}, {}
-    for stem in stems:
-        path = d / f"{stem}.pt"
+    shared = out / "shared"
+    shared.mkdir(parents=True, exist_ok=True)
+    for stem in VM.TOKENIZER_STEMS:  # the tokenizers every text model of the tree is trained with
+        tpath = shared / f"{stem}.tokenizer.json"
+        V.write_json(VM.tokenizer_json(VM.STEMS[stem][3])[0], tpath)
+        toks[stem] = tpath
+    for st, stem in targets:
+        path = d / st / f"{stem}.pt"
         contract, variant, cls, tok_kind, _ = VM.STEMS[stem]
         try:
             ck = VM.read_ckpt(path)
@@ -878,26 +1029,27 @@ def export_vln(a, out):
             fail(f"{path}: architecture {arch} does not build {cls.__name__}: {e}")
         T.load_strict(module, ck["state_dict"], str(path), f"vlntrain `{stem}` ({cls.__name__} {json.dumps(arch, sort_keys=True)})")
         module.eval()
-        meta = {"vln.size": "trained", "vln.source": str(path), "vln.arch": json.dumps(arch, sort_keys=True),
+        meta = {"vln.size": "trained", "vln.set": st, "vln.source": str(path), "vln.arch": json.dumps(arch, sort_keys=True),
                 "vln.trained": json.dumps(ck["meta"], sort_keys=True)}
         tok_json = None
         if tok_kind:
             tok_json, info = VM.tokenizer_json(tok_kind)
             if info["vocab_size"] != arch.get("vocab"):
                 fail(f"{path}: an embedding of {arch.get('vocab')} rows, the {tok_kind} tokenizer has {info['vocab_size']} ids")
-            own = d / f"{stem}.tokenizer.json"
+            own = path.with_name(f"{stem}.tokenizer.json")
             if own.is_file() and json.loads(own.read_text(encoding="utf-8")) != json.loads(json.dumps(tok_json)):
                 fail(f"{own}: the tokenizer the module was trained with differs from build_models.py's {tok_kind} tokenizer")
             meta.update({"vln.tokenizer": tok_kind, "vln.pad_id": info["pad_id"]})
         optional = [n for n in module.input_names if any(s[0] == n and is_optional(s) for s in CONTRACTS[contract][0])]
         if tuple(x[0] for x in contract_inputs(contract, optional)) != tuple(module.input_names):
             fail(f"{stem}: the module's inputs {module.input_names} are not the `{contract}` contract's order")
-        res[stem] = export(module, contract, out / f"{stem}.onnx", vln_inputs(stem, module, arch, tok_json),
-                           variant=variant, meta=meta, record=a.record, optional=optional)
-        if tok_kind:
-            tpath = out / f"{stem}.tokenizer.json"
-            V.write_json(tok_json, tpath)
-            toks[stem] = tpath
+        folder = out / homes[(st, stem)]
+        folder.mkdir(parents=True, exist_ok=True)
+        res[f"{homes[(st, stem)]}/{stem}"] = export(
+            module, contract, folder / f"{stem}.onnx", vln_inputs(stem, module, arch, tok_json), variant=variant,
+            meta=meta, record=a.record, optional=optional, fp16=not a.fp32)
+    links = link_tree(out)
+    print(f"export_checkpoints: {len(res)} files exported, {len(links)} links made in {out}", flush=True)
     return res, toks
 
 
@@ -910,7 +1062,8 @@ def main(argv=None):
     ap.add_argument("--tokenizer", help="clip --openai: CLIP's tokenizer.json")
     ap.add_argument("--layers", type=int, default=9, help="bert: keep the first N layers (0: all)")
     ap.add_argument("--ckpt", help="checkpoint file (ddppo, etpnav); vln: the checkpoint folder (target/train/ckpt)")
-    ap.add_argument("--only", nargs="+", metavar="NAME", help="vln: export only these model files (stems)")
+    ap.add_argument("--only", nargs="+", metavar="SET[/STEM]", help="vln: export only these sets or files (e.g. shared, etpnav/planner)")
+    ap.add_argument("--fp32", action="store_true", help="vln: keep float32 weights (default float16, see weights_to_float16)")
     ap.add_argument("--prefix", help="state-dict key prefix of the part to export (default: found from the known ones)")
     ap.add_argument("--etpnav", help="ETPNav checkout (its bert_config/ folder)")
     ap.add_argument("--task", choices=["r2r", "rxr"], default="r2r", help="etpnav: R2R-CE (BERT) or RxR-CE (XLM-R)")
@@ -939,9 +1092,13 @@ def main(argv=None):
         toks = {**old.get("tokenizers", {}), **toks}
         runs = old.get("runs", [])
     runs.append({k: str(v) for k, v in vars(a).items()})
+    extra = {}
+    if a.what == "vln":
+        files, total = size_summary(out)
+        extra = {"bytes": files, "total_bytes": total}
     record.write_text(json.dumps({
         "what": a.what, "args": runs[-1], "runs": runs, "torch": torch.__version__, "max_abs_diff": res,
-        "tokenizers": {k: str(v) for k, v in toks.items()}}, indent=2))
+        "tokenizers": {k: str(v) for k, v in toks.items()}, **extra}, indent=2))
 
 
 if __name__ == "__main__":

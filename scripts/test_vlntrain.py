@@ -3,9 +3,9 @@
 
     .venv-torch/bin/python scripts/test_vlntrain.py [-v] [-k PATTERN]
 
-The last test runs `train_models.py all --smoke`: every stage for a few steps on fake shards,
-the export of every module through export_checkpoints.py and `vln models check` (about a
-minute on the 2-core machine).
+The last test runs `train_models.py all --smoke`: every stage (and a DAgger round) for a few
+steps on fake shards, the export of the whole model tree through export_checkpoints.py and
+`vln models check` on every variant folder (about a minute on the 2-core machine).
 """
 import shutil
 import subprocess
@@ -98,12 +98,35 @@ class Shards(unittest.TestCase):
         for p in D.waypoint_shards(self.tmp):
             D.validate_waypoints(*D.read_shard(p), p)
         by = D.step_shards(self.tmp)
-        self.assertEqual(set(by), {"r2r-ce-train", "rxr-ce-train", "r2r-ce-val_seen", "r2r-ce-val_unseen"})
+        self.assertEqual(set(by), {"r2r-ce-train", "rxr-ce-train", "r2r-ce-bundledtrain", "r2r-ce-val_seen", "r2r-ce-val_unseen"})
         self.assertEqual(sorted(by["r2r-ce-train"]), [0, 1])
         for d, rounds in by.items():
             for ps in rounds.values():
                 for p in ps:
                     D.StepShard(p)
+
+    def test_shard_names_as_vln_writes_them(self):
+        """`vln train-data steps --prefix r2r-ce-train-0` writes r2r-ce-train-0-NNNN.safetensors;
+        the older <dataset>-<round>-shard-NNNN form is read too."""
+        for name, want in (("r2r-ce-train-0-0003.safetensors", ("r2r-ce-train", "0", "0003")),
+                           ("rxr-ce-train-12-shard-0000.safetensors", ("rxr-ce-train", "12", "0000")),
+                           ("r2r-ce-val_seen-1-0000.safetensors", ("r2r-ce-val_seen", "1", "0000"))):
+            m = D.STEP_FILE.match(name)
+            self.assertEqual((m["dataset"], m["round"], m["shard"]), want, name)
+        self.assertEqual([p.name for p in D.views_shards(self.tmp)], ["bundled-0000.safetensors", "train-0000.safetensors"])
+
+    def test_round0_step_shards_carry_the_fild_waypoint_inputs(self):
+        by = D.step_shards(self.tmp)
+        p0 = by["r2r-ce-train"][0][0]
+        arr = D.read_step_waypoints(p0)
+        S = D.StepShard(p0).S
+        self.assertEqual(arr["depth_features"].shape, (S, 12, 128, 4, 4))
+        self.assertEqual(arr["rgb_dino"].shape, (S, 12, 768))
+        self.assertEqual(arr["landmark"].shape, (S, 12, 512))
+        self.assertEqual(arr["wp_target"].shape, (S, 120, 12))
+        self.assertNotIn("wp_depth", D.StepShard(p0).a)  # the planners never load them
+        with self.assertRaises(D.DataError):  # a DAgger round is recorded without them
+            D.read_step_waypoints(by["r2r-ce-train"][1][0])
 
     def test_a_broken_composition_is_refused(self):
         p = D.step_shards(self.tmp)["r2r-ce-train"][0][0]
@@ -203,38 +226,124 @@ class Modules(unittest.TestCase):
             d = (m(texts.ids(w)) - m(texts.ids(w, full=True))).abs().max().item()
         self.assertLess(d, 1e-5)
 
-    def test_early_fusion_is_a_conv_over_the_concatenation(self):
+    def test_fusions_are_exact_on_pooled_maps(self):
+        """Every fusion variant depends on the semantic map only through its max (late-max,
+        early-max) or average (late-avg) pool and on the depth map through its average, so the
+        step shards' pooled features (1 x 1 maps) give exactly what vln's full maps give."""
+        torch.manual_seed(1)
+        rgb, d, s = torch.randn(3, 512), torch.rand(3, 128, 4, 4), torch.relu(torch.randn(3, 64, 14, 14))
+        for stem in M.MVTOPO_FUSIONS:
+            m = M.build(stem, M.arch_for(stem, "tiny")).eval()
+            pool = (lambda x: x.mean((2, 3), keepdim=True)) if m.pool == "avg" else (lambda x: x.amax((2, 3), keepdim=True))
+            args = (rgb, d) + (() if m.fusion == "none" else (s,))
+            pooled = (rgb, d.mean((2, 3), keepdim=True)) + (() if m.fusion == "none" else (pool(s),))
+            with torch.no_grad():
+                self.assertLess((m(*args) - m(*pooled)).abs().max().item(), 1e-5, stem)
+
+    def test_early_fusion_encodes_the_concatenation_jointly(self):
         m = M.build("mvtopo_fusion_early", M.arch_for("mvtopo_fusion_early", "tiny")).eval()
-        rgb, s = torch.randn(3, 512), torch.relu(torch.randn(3, 64, 14, 14))
-        conv = torch.nn.Conv2d(576, m.early_sem.out_channels, 1)
+        self.assertEqual(m.enc.in_features, 128 + 512 + 64)
+        self.assertFalse(hasattr(m, "sem") or hasattr(m, "rgb"))  # no per-modality encoders
+        late = M.build("mvtopo_fusion", M.arch_for("mvtopo_fusion", "tiny"))
+        self.assertTrue(hasattr(late, "sem") and hasattr(late, "rgb") and hasattr(late, "depth"))
+
+
+class Float16Export(unittest.TestCase):
+    def test_folded_and_rounded_modules_compute_the_same(self):
+        from vlntrain.nn import fold_batchnorm, round_to_float16
+        import copy
+        torch.manual_seed(0)
+        m = M.build("depth_encoder", M.arch_for("depth_encoder", "tiny"))
+        for bn in (x for x in m.modules() if isinstance(x, torch.nn.BatchNorm2d)):  # off the defaults
+            bn.running_mean.uniform_(-0.2, 0.2)
+            bn.running_var.uniform_(0.5, 2.0)
+            bn.weight.data.uniform_(0.5, 1.5)
+            bn.bias.data.uniform_(-0.2, 0.2)
+        m.eval()
+        x = torch.rand(2, 256, 256, 1)
+        f = fold_batchnorm(copy.deepcopy(m))
+        self.assertFalse(any(isinstance(y, torch.nn.BatchNorm2d) for y in f.modules()))
         with torch.no_grad():
-            conv.weight[:, :512, 0, 0] = m.early_rgb.weight
-            conv.weight[:, 512:] = m.early_sem.weight
-            conv.bias.copy_(m.early_sem.bias)
-            cat = torch.cat([rgb[:, :, None, None].expand(-1, -1, 14, 14), s], 1)
-            want = torch.relu(conv(cat)).amax((2, 3))
-            got = torch.relu(m.early_rgb(rgb)[:, :, None, None] + m.early_sem(s)).amax((2, 3))
-        self.assertLess((want - got).abs().max().item(), 1e-5)
+            self.assertLess((m(x) - f(x)).abs().max().item(), 1e-5)
+            r = round_to_float16(copy.deepcopy(f))
+            for p in r.parameters():
+                self.assertTrue(torch.equal(p, p.half().float()))
+            self.assertLess((r(x) - f(x)).abs().max().item(), 5e-2)
+
+    def test_weights_to_float16_casts_and_refuses_derived_constants(self):
+        import onnx
+        import export_checkpoints as E
+        from onnx import helper, numpy_helper, TensorProto
+        w = np.float16(np.random.default_rng(0).normal(size=(64, 32))).astype(np.float32)
+        b = np.zeros(32, np.float32)
+
+        def model(weights):
+            g = helper.make_graph([helper.make_node("MatMul", ["x", "w"], ["y0"]), helper.make_node("Add", ["y0", "b"], ["y"])],
+                                  "g", [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", 64])],
+                                  [helper.make_tensor_value_info("y", TensorProto.FLOAT, ["N", 32])],
+                                  [numpy_helper.from_array(weights, "w"), numpy_helper.from_array(b, "b")])
+            return helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
+        m = model(w)
+        n, v, left = E.weights_to_float16(m)
+        self.assertEqual((n, v, left), (1, 64 * 32, 32))
+        types = {i.name: i.data_type for i in m.graph.initializer}
+        self.assertEqual(types, {"w__fp16": TensorProto.FLOAT16, "b": TensorProto.FLOAT})
+        self.assertEqual(m.graph.node[0].op_type, "Cast")
+        onnx.checker.check_model(m)
+        import onnxruntime as ort
+        x = np.random.default_rng(1).normal(size=(3, 64)).astype(np.float32)
+        y = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"]).run(None, {"x": x})[0]
+        np.testing.assert_allclose(y, x @ w + b, rtol=1e-5, atol=1e-5)
+        with self.assertRaises(E.ExportRefused):  # a weight that is not a float16 value
+            E.weights_to_float16(model(w + np.float32(1e-4)))
 
 
 class SmokeChain(unittest.TestCase):
     def test_all_stages_and_the_export_on_fakes(self):
+        import json
+        import os
         p = subprocess.run([sys.executable, str(HERE / "train_models.py"), "all", "--smoke"], capture_output=True, text=True)
         self.assertEqual(p.returncode, 0, p.stdout[-4000:] + p.stderr[-4000:])
-        out = HERE.parent / "target/train-smoke/models"
-        self.assertEqual(sorted(f.stem for f in out.glob("*.onnx")), sorted(M.STEMS))
-        for stem in ("clip_text", "text_encoder", "text_encoder_rxr"):
-            self.assertTrue((out / f"{stem}.tokenizer.json").is_file(), stem)
-        logs = HERE.parent / "target/train-smoke/logs"
-        for stage in ("encoders", "waypoints", "planner"):
+        base = HERE.parent / "target/train-smoke"
+        out = base / "models"
+        homes = M.file_homes()
+        for folder, files in M.FOLDERS.items():
+            d = out / folder
+            self.assertEqual(sorted(f.stem for f in d.glob("*.onnx")), sorted(files), folder)
+            for stem, src in files.items():
+                f = d / f"{stem}.onnx"
+                home = homes[(src, stem)]
+                if home == folder:
+                    self.assertFalse(f.is_symlink(), f)
+                else:  # relative, one hop, to the real file
+                    self.assertEqual(os.readlink(f), f"../{home}/{stem}.onnx", f)
+                    self.assertFalse((d / os.readlink(f)).is_symlink(), f)
+                if stem in M.TOKENIZER_STEMS:
+                    self.assertTrue((d / f"{stem}.tokenizer.json").is_file(), f"{folder}/{stem}")
+        for stem in M.TOKENIZER_STEMS:
+            self.assertFalse((out / "shared" / f"{stem}.tokenizer.json").is_symlink(), stem)
+        import onnx
+        m = onnx.load(str(out / "etpnav/planner.onnx"))
+        self.assertTrue(any(i.data_type == onnx.TensorProto.FLOAT16 for i in m.graph.initializer))
+        self.assertTrue({p.key: p.value for p in m.metadata_props}["vln.weights"].startswith("float16"))
+        logs = base / "logs"
+        for stage in ("encoders", "waypoints", "fild_waypoints", "planner.round0", "planner.round1"):
             self.assertTrue((logs / f"{stage}.jsonl").is_file(), stage)
-            self.assertTrue((HERE.parent / f"target/train-smoke/plots/{stage}.png").is_file(), stage)
-        import json
+            self.assertTrue((base / f"plots/{stage}.png").is_file(), stage)
         times = json.loads((logs / "times.json").read_text())
-        self.assertEqual(set(times), {"encoders", "waypoints", "planner"})
-        for stem in M.STEMS:
-            self.assertTrue((HERE.parent / f"target/train-smoke/ckpt/{stem}.pt").is_file(), stem)
-            self.assertTrue((HERE.parent / f"target/train-smoke/ckpt/last/{stem}.pt").is_file(), stem)
+        self.assertLessEqual({"encoders", "waypoints", "fild_waypoints", "planner.round0", "planner.round1", "train_models.all"},
+                             set(times))
+        val = json.loads((logs / "planner_val_seen.json").read_text())
+        for tag in ("planner.round0", "planner.round1"):
+            self.assertEqual(set(val[tag]["sets"]), set(M.PLANNER_SETS), tag)
+            for r in val[tag]["sets"].values():
+                self.assertIsNotNone(r["val_seen_acc"])
+        self.assertTrue(val["planner.round1"]["warm_start"])
+        for st, stems in M.SETS.items():
+            for stem in stems:
+                self.assertTrue((base / f"ckpt/{st}/{stem}.pt").is_file(), f"{st}/{stem}")
+                self.assertTrue((base / f"ckpt/last/{st}/{stem}.pt").is_file(), f"{st}/{stem}")
+        self.assertIn("vln models check", p.stdout)
 
 
 if __name__ == "__main__":

@@ -1,37 +1,49 @@
 #!/usr/bin/env python3
-"""Train vln's `trained` model set on the synthetic training data (docs/training.md) and export it.
+"""Train vln's `trained` model tree on the synthetic training data (docs/training.md) and export it.
 
-    PY=.venv-torch/bin/python        # bash scripts/setup.sh --torch
-    $PY scripts/train_models.py encoders     # views shards -> clip_image, clip_text, dinov2,
-                                             #   semantic_encoder, depth_encoder, landmark_scorer
-    $PY scripts/train_models.py waypoints    # waypoint shards -> waypoint_predictor,
-                                             #   fild_waypoint_predictor (+ _rgbd)
-    $PY scripts/train_models.py planner      # step shards -> text_encoder(_rxr), panorama_encoder,
-                                             #   planner, fild_planner, mvtopo_fusion*, mvtopo_panorama_encoder
-    $PY scripts/train_models.py export       # every checkpoint -> models/trained
-    $PY scripts/train_models.py all          # the three stages in order, each exported when done
-    $PY scripts/train_models.py all --smoke  # the whole chain on tiny fake shards in seconds
+    PY=.venv-torch/bin/python        # bash scripts/setup.sh --torch; cargo build --release
+    $PY scripts/train_models.py all            # data, training and export, every stage in order
+    $PY scripts/train_models.py all --smoke    # the whole chain on tiny fake shards (no vln data commands)
+    $PY scripts/train_models.py encoders       # views/ -> shared: clip_image, clip_text, dinov2,
+                                               #   semantic_encoder, depth_encoder, landmark_scorer
+    $PY scripts/train_models.py waypoints      # waypoints/ -> etpnav: waypoint_predictor
+    $PY scripts/train_models.py fild_waypoints # round-0 steps/ (wp_*) -> fild: fild_waypoint_predictor(_rgbd)
+    $PY scripts/train_models.py planner        # steps/ -> every planner set of models.PLANNER_SETS
+    $PY scripts/train_models.py export         # every checkpoint -> models/trained/<folder>/
 
-Each stage reads target/train/<kind>/ (docs/training.md), writes target/train/ckpt/<stem>.pt (the
-checkpoint chosen on held-out data: the last views / waypoint shard for the encoders and the
-waypoint predictors, the r2r-ce-val_seen (and any other val_seen) step shards' teacher-forced
-accuracy for the planners; never val_unseen) and target/train/ckpt/last/<stem>.pt, logs every
-loss to target/train/logs/<stage>.jsonl, plots docs/training/<stage>.png, adds its wall times
-to target/train/logs/times.json, and exports its modules with
-`export_checkpoints.py vln --ckpt target/train/ckpt --out models/trained --only ...` (the vln
-side records the next stage's data with them; the encoders stage also writes the R2R / RxR
-tokenizer.json files there, which the step shards' instr_ids need). The encoders are frozen
-after their stage.
+`all` runs, skipping what is already there and complete (a `<prefix>.done` marker beside each
+dataset's shards; a dataset without its marker is removed and made again):
+
+  1. vln synth --plan configs/synth_train.toml --out target/train/episodes   (if r2r-ce/train.mcap is missing)
+  2. vln train-data views      (the training scenes with prefix `train`, the bundled r2r-ce/train scenes `bundled`)
+  3. the encoders stage; export models/trained/shared
+  4. vln train-data waypoints  (same scenes, --models models/trained/shared)
+  5. the waypoints stage; export etpnav/waypoint_predictor (and, untrained, the ETPNav planner set
+     if none is exported yet: vln tokenises RxR instructions with text_encoder_rxr's tokenizer only
+     when text_encoder_rxr.onnx exists in the folder)
+  6. vln train-data steps round 0 (oracle, --waypoint-features) of the four episode files with
+     --models models/trained/etpnav
+  7. the fild_waypoints and planner stages; export every folder
+  8. DAgger rounds k = 1..N (--dagger N, default 1): the four files with --policy dagger --beta B
+     and the current ETPNav set, then every planner set retrained on the rounds 0..k (warm start:
+     each set from its own round k-1 checkpoint, the same budget for every set), exported.
+
+The `vln` binary: --vln or $VLN (default ./target/release/vln). Data command and stage wall
+times go to target/train/logs/times.json (`data.*`, stage names); a summary table is printed at
+the end. Checkpoints: target/train/ckpt/<set>/<stem>.pt (chosen on held-out data: the last
+views / waypoint shard, the val_seen round-0 step shards for FILD-Nav's waypoint predictors, the
+val_seen step shards' teacher-forced accuracy for the planner sets; never val_unseen) and
+target/train/ckpt/last/<set>/<stem>.pt; per-set val_seen accuracies in
+target/train/logs/planner_val_seen.json.
 
 --budget NAME=STEPS sets optimiser steps (names: clip, dinov2, semantic_encoder, depth_encoder,
-landmark_scorer, landmark_panoramas, waypoints, planner). --data-cmd KIND=CMD runs CMD (a shell
-command, `{round}` replaced by the DAgger round for KIND=steps) when a stage's shards are missing;
---dagger N (with `all` or `planner`) trains the planners after each of the rounds 0..N-1.
+landmark_scorer, landmark_panoramas, waypoints, planner).
 """
 import argparse
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -46,42 +58,105 @@ try:
     from vlntrain import data as D
     from vlntrain import models as M
     from vlntrain import train as TR
+    from vlntrain.logs import Times
 except ImportError as e:  # pragma: no cover
     sys.exit(f"train_models: {e.name} is missing: run `bash scripts/setup.sh --torch` and use .venv-torch/bin/python")
 
-SHARD_DIRS = {"encoders": "views", "waypoints": "waypoints", "planner": "steps"}
+STAGE_ORDER = ["encoders", "waypoints", "fild_waypoints", "planner"]
+# the step-shard recordings of every round: (episodes file, dataset)
+STEP_FILES = [("target/train/episodes/r2r-ce/train.mcap", "r2r-ce-train"),
+              ("target/train/episodes/rxr-ce/train.mcap", "rxr-ce-train"),
+              ("episodes/r2r-ce/train.mcap", "r2r-ce-bundledtrain"),
+              ("episodes/r2r-ce/val_seen.mcap", "r2r-ce-val_seen")]
 
 
-def have_data(stage, root, rnd=None):
-    if stage == "planner":
-        by = D.step_shards(root) if (root / "steps").is_dir() else {}
-        if rnd is None:
-            return bool(by)
-        return any(rnd in rounds for d, rounds in by.items() if "train" in d)
-    return bool((D.views_shards if stage == "encoders" else D.waypoint_shards)(root))
+def stage_targets(stage):
+    """The SET/STEM files a stage trains (what it exports)."""
+    return [f"{st}/{s}" for (st, s), g in M.STAGE_OF.items() if g == stage]
 
 
-def make_data(a, stage, root, rnd=None):
-    kind = SHARD_DIRS[stage]
-    if have_data(stage, root, rnd):
-        return
-    cmd = a.data_cmd.get(kind)
-    if not cmd:
-        what = f"round {rnd} of the step shards" if rnd is not None else f"{root / kind}/ shards"
-        sys.exit(f"train_models: {stage}: no {what} (docs/training.md; vln records them"
-                 f"{' with the models exported by the previous stage' if stage != 'encoders' else ''}); "
-                 f"give --data-cmd {kind}=CMD to make them here")
-    cmd = cmd.replace("{round}", str(rnd if rnd is not None else 0))
-    print(f"train_models: {stage}: making the data: {cmd}", flush=True)
-    subprocess.run(cmd, shell=True, check=True, cwd=ROOT)
-    if not have_data(stage, root, rnd):
-        sys.exit(f"train_models: {cmd!r} ran but wrote no {kind} shards under {root}")
+# -------------------------------------------------------------------------------------------
+# Data commands
+# -------------------------------------------------------------------------------------------
+class Data:
+    """Runs vln's data commands, each once: skipped when its `.done` marker is there."""
+
+    def __init__(self, a, times, summary):
+        self.a, self.times, self.summary = a, times, summary
+        self.vln = a.vln
+
+    def check_vln(self):
+        if not Path(self.vln).is_file():
+            sys.exit(f"train_models: no vln binary at {self.vln} (cargo build --release, or give --vln / $VLN)")
+
+    def run(self, name, args, out=None, prefix=None, skip_if=None):
+        """`vln ARGS`; out/prefix: the dataset's folder and shard prefix (marker out/prefix.done;
+        leftovers prefix-*.safetensors of an unfinished run are removed first)."""
+        marker = Path(out) / f"{prefix}.done" if out else None
+        if (marker and marker.is_file()) or (skip_if is not None and skip_if.exists()):
+            why = marker if marker and marker.is_file() else skip_if
+            print(f"train_models: data {name}: done already ({why})", flush=True)
+            self.summary.append((f"data {name}", None, "skipped (done)"))
+            return
+        self.check_vln()
+        if marker:
+            Path(out).mkdir(parents=True, exist_ok=True)
+            stale = sorted(Path(out).glob(f"{prefix}-*.safetensors"))
+            for p in stale:
+                p.unlink()
+            if stale:
+                print(f"train_models: data {name}: removed {len(stale)} shards of an unfinished run", flush=True)
+        cmd = [str(self.vln), *map(str, args)]
+        line = " ".join(shlex.quote(c) for c in cmd)
+        print(f"train_models: data {name}: {line}", flush=True)
+        t0 = time.time()
+        p = subprocess.run(cmd, cwd=ROOT)
+        secs = time.time() - t0
+        if p.returncode != 0:
+            sys.exit(f"train_models: data {name}: `{line}` failed (exit {p.returncode})")
+        if marker:
+            if not sorted(Path(out).glob(f"{prefix}-*.safetensors")):
+                sys.exit(f"train_models: data {name}: `{line}` wrote no {prefix}-*.safetensors under {out}")
+            marker.write_text(json.dumps({"command": line, "wall_s": round(secs, 1), "finished": time.strftime("%Y-%m-%d %H:%M:%S")}) + "\n")
+        self.times.set_stage(f"data.{name}", secs, {}, extra={"command": line})
+        self.summary.append((f"data {name}", secs, ""))
+
+    def synth(self):
+        ep = ROOT / "target/train/episodes"
+        self.run("synth", ["synth", "--plan", "configs/synth_train.toml", "--out", ep], skip_if=ep / "r2r-ce/train.mcap")
+
+    def views(self):
+        out = self.a.data / "views"
+        self.run("views.train", ["train-data", "views", "--plan", "configs/synth_train.toml", "--scenes",
+                                 "target/train/episodes/scenes", "--per-scene", 16, "--prefix", "train", "--out", out], out, "train")
+        self.run("views.bundled", ["train-data", "views", "--plan", "configs/synth.toml", "--scenes", "episodes/scenes",
+                                   "--splits", "r2r-ce/train", "--per-scene", 16, "--prefix", "bundled", "--out", out], out, "bundled")
+
+    def waypoints(self):
+        out, models = self.a.data / "waypoints", self.a.out / "shared"
+        self.run("waypoints.train", ["train-data", "waypoints", "--plan", "configs/synth_train.toml", "--scenes",
+                                     "target/train/episodes/scenes", "--models", models, "--per-scene", 100, "--prefix",
+                                     "train", "--out", out], out, "train")
+        self.run("waypoints.bundled", ["train-data", "waypoints", "--plan", "configs/synth.toml", "--scenes",
+                                       "episodes/scenes", "--splits", "r2r-ce/train", "--models", models, "--per-scene", 100,
+                                       "--prefix", "bundled", "--out", out], out, "bundled")
+
+    def steps(self, rnd):
+        out, models = self.a.data / "steps", self.a.out / "etpnav"
+        for episodes, dataset in STEP_FILES:
+            prefix = f"{dataset}-{rnd}"
+            args = ["train-data", "steps", "--episodes", episodes, "--models", models]
+            args += ["--policy", "oracle", "--waypoint-features"] if rnd == 0 else ["--policy", "dagger", "--beta", self.a.beta]
+            self.run(f"steps.{prefix}", args + ["--prefix", prefix, "--out", out], out, prefix)
 
 
-def export(a, stems):
-    cmd = [sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(a.ckpt), "--out", str(a.out)]
-    if stems is not None:
-        cmd += ["--only", *stems]
+# -------------------------------------------------------------------------------------------
+# Export, checks
+# -------------------------------------------------------------------------------------------
+def export(a, targets, ckpt=None):
+    cmd = [sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(ckpt or a.ckpt), "--out", str(a.out)]
+    if targets is not None:
+        cmd += ["--only", *targets]
     print("train_models: " + " ".join(shlex.quote(c) for c in cmd), flush=True)
     t0 = time.time()
     p = subprocess.run(cmd, cwd=ROOT)
@@ -90,72 +165,105 @@ def export(a, stems):
     return time.time() - t0
 
 
+def export_placeholders(a, cfg):
+    """Seeded, untrained checkpoints of the ETPNav planner set (exported into etpnav/ only when
+    it has none yet): `vln train-data steps` tokenises RxR-CE instructions with
+    text_encoder_rxr.tokenizer.json only when text_encoder_rxr.onnx is in the model folder, so
+    the folder needs one before round 0 is recorded (the oracle policy runs no planner). The
+    planner stage replaces them."""
+    if (a.out / "etpnav" / "text_encoder_rxr.onnx").is_file():
+        return 0.0
+    TR.seed_all(cfg.seed, cfg.threads)
+    tmp = a.ckpt / "placeholder"
+    for s in M.PLANNER_SETS["etpnav"]:
+        arch = M.arch_for(s, cfg.arch)
+        M.save_ckpt(TR.ckpt_path(tmp, "etpnav", s), s, arch, M.build(s, arch),
+                    {"placeholder": "untrained (seeded init), exported before the planner stage so that vln train-data "
+                                    "steps finds text_encoder_rxr; replaced by the planner stage"})
+    print("train_models: etpnav/ has no planner set yet: exporting untrained placeholders (see export_placeholders)", flush=True)
+    return export(a, [f"etpnav/{s}" for s in M.PLANNER_SETS["etpnav"]], ckpt=tmp)
+
+
+def check_config(path, folder):
+    """A minimal eval config for `vln models check --config` on one folder of the tree."""
+    agent, opts = M.FOLDER_AGENTS[folder]
+    lines = [f'name = "check_{folder.replace("-", "_")}"', "[episodes]", 'files = ["episodes/r2r-ce/val_seen.mcap"]',
+             "[agent]", f'name = "{agent}"', 'waypoints = "model"', 'planner = "model"']
+    tables = []
+    for k, v in opts.items():
+        if isinstance(v, dict):
+            tables.append(f"[agent.{k}]\n" + "\n".join(f"{kk} = {json.dumps(vv)}" for kk, vv in v.items()))
+        else:
+            lines.append(f"{k} = {json.dumps(v)}")
+    path.write_text("\n".join(lines + tables) + "\n")
+    return path
+
+
 def vln_check(a):
-    exe = ROOT / "target/release/vln"
+    """`vln models check` on every variant folder with its agent and options: the agent must load
+    exactly the folder's files, and every file must pass its check."""
+    exe = Path(a.vln)
     if not exe.is_file():
-        print("train_models: no target/release/vln: `vln models check` skipped", flush=True)
+        print(f"train_models: no {exe}: `vln models check` skipped", flush=True)
         return None
-    p = subprocess.run([str(exe), "models", "check", str(a.out)], cwd=ROOT, capture_output=True, text=True)
-    print(p.stdout[-4000:] + p.stderr[-2000:], flush=True)
-    if p.returncode != 0:
-        sys.exit(f"train_models: `vln models check {a.out}` failed")
+    tmp = a.logs / "check-configs"
+    tmp.mkdir(parents=True, exist_ok=True)
+    bad = []
+    for folder in M.FOLDER_AGENTS:
+        d = a.out / folder
+        cfg = check_config(tmp / f"{folder}.toml", folder)
+        p = subprocess.run([str(exe), "models", "check", str(d), "--config", str(cfg)], cwd=ROOT, capture_output=True, text=True)
+        line = next((ln for ln in p.stdout.splitlines() if " loads " in ln and "models from" in ln), "")
+        loaded = sorted(x.strip() for x in line.split(": ", 1)[1].split(",")) if ": " in line else []
+        extra = sorted(f"{s}.onnx" for s in M.FOLDER_EXTRA.get(folder, []))
+        have = sorted(f.name for f in d.glob("*.onnx") if f.name not in extra)
+        ok = p.returncode == 0 and loaded == have
+        print(f"train_models: vln models check {d} ({M.FOLDER_AGENTS[folder][0]} {M.FOLDER_AGENTS[folder][1]}): "
+              f"{'ok' if ok else 'FAILED'}, loads {len(loaded)} of the folder's {len(have) + len(extra)} files"
+              + (f" (the others: {', '.join(extra)}, for vln train-data)" if extra else ""), flush=True)
+        if not ok:
+            print(p.stdout[-3000:] + p.stderr[-2000:], flush=True)
+            if loaded != have:
+                print(f"  loaded but not in the folder: {sorted(set(loaded) - set(have))}; "
+                      f"in the folder but not loaded: {sorted(set(have) - set(loaded))}", flush=True)
+            bad.append(folder)
+    if bad:
+        sys.exit(f"train_models: `vln models check` failed for {bad}")
     return True
 
 
-def write_text_tokenizers(out):
-    """The R2R / RxR tokenizer.json files beside where their text encoders will be: vln tokenises
-    the step shards' instructions (instr_ids) with them before the planner stage has exported
-    its text encoders. They are build_models.py's synthetic tokenizers, which the planner stage
-    trains on and its export writes again (the same files)."""
-    import models_vocab as V
-    out.mkdir(parents=True, exist_ok=True)
-    for stem in ("text_encoder", "text_encoder_rxr"):
-        V.write_json(M.tokenizer_json(M.STEMS[stem][3])[0], out / f"{stem}.tokenizer.json")
-
-
-def run_stage(a, cfg, stage, rounds=None):
-    t0 = time.time()
-    if rounds is not None:
-        cfg.rounds = rounds
-        cfg.tag = f".round{max(rounds)}" if a.dagger else ""
-    TR.STAGES[stage](cfg)
-    secs = time.time() - t0
-    exp = 0.0 if a.no_export else export(a, M.STAGE_STEMS[stage])
-    if stage == "encoders" and not a.no_export:
-        write_text_tokenizers(a.out)
-    return secs, exp
-
-
+# -------------------------------------------------------------------------------------------
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("stage", choices=["encoders", "waypoints", "planner", "export", "all"])
+    ap.add_argument("stage", choices=STAGE_ORDER + ["export", "all"])
     ap.add_argument("--data", type=Path, default=ROOT / "target/train", help="data root (docs/training.md)")
     ap.add_argument("--ckpt", type=Path, default=None, help="checkpoints (default DATA/ckpt)")
     ap.add_argument("--logs", type=Path, default=None, help="logs (default DATA/logs)")
     ap.add_argument("--plots", type=Path, default=ROOT / "docs/training", help="loss-curve PNGs")
-    ap.add_argument("--out", type=Path, default=ROOT / "models/trained", help="the exported model set")
+    ap.add_argument("--out", type=Path, default=ROOT / "models/trained", help="the exported model tree")
+    ap.add_argument("--vln", default=os.environ.get("VLN", str(ROOT / "target/release/vln")),
+                    help="the vln binary for the data commands (default $VLN or ./target/release/vln)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1: on a 2-core machine shared with other jobs two threads ran 2x slower)")
     ap.add_argument("--arch", choices=["default", "tiny"], default="default")
     ap.add_argument("--budget", action="append", default=[], metavar="NAME=STEPS")
     ap.add_argument("--eval-every", type=int, default=250)
-    ap.add_argument("--rounds", type=int, nargs="+", help="planner: train on these DAgger rounds only")
-    ap.add_argument("--dagger", type=int, default=0, help="planner/all: train after each of the rounds 0..N-1")
-    ap.add_argument("--data-cmd", action="append", default=[], metavar="KIND=CMD",
-                    help="views / waypoints / steps: a command that writes the missing shards")
+    ap.add_argument("--rounds", type=int, nargs="+", help="planner: train on these DAgger rounds only (default all)")
+    ap.add_argument("--warm-start", action="store_true", help="planner: start every set from its chosen checkpoint")
+    ap.add_argument("--sets", nargs="+", choices=list(M.PLANNER_SETS), help="planner: only these sets")
+    ap.add_argument("--dagger", type=int, default=1, help="all: DAgger rounds after round 0 (default 1)")
+    ap.add_argument("--beta", type=float, default=0.5, help="all: DAgger's probability of executing the oracle's choice")
     ap.add_argument("--no-export", action="store_true")
-    ap.add_argument("--check", action="store_true", help="run `vln models check` on the export at the end")
+    ap.add_argument("--check", action="store_true", help="run `vln models check` on every exported folder at the end")
     ap.add_argument("--smoke", action="store_true",
-                    help="fake shards (vlntrain.fake_data), tiny widths, a few steps per module, all under "
-                         "target/train-smoke: the whole chain in seconds")
+                    help="fake shards (vlntrain.fake_data, with a DAgger round 1), tiny widths, a few steps per module, "
+                         "no vln data commands, all under target/train-smoke: the whole chain in about a minute")
     a = ap.parse_args(argv)
-    a.data_cmd = dict(x.split("=", 1) for x in a.data_cmd)
     if a.smoke:
         base = ROOT / "target/train-smoke"
         a.data, a.ckpt, a.logs, a.plots, a.out = base / "data", base / "ckpt", base / "logs", base / "plots", base / "models"
         a.arch = "tiny"
-        import shutil
         if a.stage in ("all", "encoders") and base.exists():
             shutil.rmtree(base)
         if not (a.data / "views").is_dir():
@@ -170,9 +278,12 @@ def main(argv=None):
             sys.exit(f"train_models: --budget {k}: no such budget ({', '.join(TR.BUDGETS)})")
         budgets[k] = int(v)
     cfg = TR.Config(root=a.data, ckpt=a.ckpt, logs=a.logs, plots=a.plots, seed=a.seed, threads=a.threads,
-                    arch=a.arch, smoke=a.smoke, budgets=budgets, eval_every=a.eval_every, rounds=a.rounds)
+                    arch=a.arch, smoke=a.smoke, budgets=budgets, eval_every=a.eval_every, rounds=a.rounds,
+                    warm_start=a.warm_start, planner_sets=a.sets)
+    times = Times(a.logs / "times.json")
+    summary = []  # (what, seconds or None, note)
+    data = Data(a, times, summary)
     t_all = time.time()
-    report = {}
     opened = []
     if a.smoke:  # val_unseen must never be read: record every shard opened
         real = D.read_shard
@@ -181,18 +292,50 @@ def main(argv=None):
             opened.append(str(path))
             return real(path, names)
         D.read_shard = spy
+
+    def train(stage, targets=None, tag="", rounds=None, warm=None):
+        cfg.tag = tag
+        if rounds is not None:
+            cfg.rounds = rounds
+        if warm is not None:
+            cfg.warm_start = warm
+        t0 = time.time()
+        TR.STAGES[stage](cfg)
+        summary.append((f"train {stage}{tag}", time.time() - t0, ""))
+        if not a.no_export:
+            secs = export(a, targets if targets is not None else stage_targets(stage))
+            summary.append((f"export {stage}{tag}", secs, ""))
+
     try:
         if a.stage == "export":
-            report["export"] = export(a, None)
-        stages = ["encoders", "waypoints", "planner"] if a.stage == "all" else ([a.stage] if a.stage != "export" else [])
-        for stage in stages:
-            if stage == "planner" and a.dagger:
-                for r in range(a.dagger):
-                    make_data(a, stage, a.data, r)
-                    report[f"planner.round{r}"] = run_stage(a, cfg, stage, list(range(r + 1)))
-                continue
-            make_data(a, stage, a.data)
-            report[stage] = run_stage(a, cfg, stage)
+            summary.append(("export", export(a, None), ""))
+        elif a.stage != "all":
+            train(a.stage)
+        else:
+            live = not a.smoke  # the smoke run has its fake shards and runs no vln command
+            if live:
+                data.synth()
+                data.views()
+            train("encoders")
+            if live:
+                data.waypoints()
+            train("waypoints")
+            if live:
+                if not a.no_export:
+                    summary.append(("export placeholders", export_placeholders(a, cfg), "untrained ETPNav planner set"))
+                data.steps(0)
+            train("fild_waypoints")
+            rounds_present = sorted({r for d, rs in D.step_shards(a.data).items() if "train" in d for r in rs})
+            train("planner", targets=[f"{st}/{s}" for st, v in M.PLANNER_SETS.items() for s in v],
+                  tag=".round0" if a.dagger else "", rounds=[0], warm=False)
+            for k in range(1, a.dagger + 1):
+                if live:
+                    data.steps(k)
+                elif k not in rounds_present:
+                    print(f"train_models: --smoke: the fake shards have no round {k}: DAgger stops", flush=True)
+                    break
+                train("planner", targets=[f"{st}/{s}" for st, v in M.PLANNER_SETS.items() for s in v],
+                      tag=f".round{k}", rounds=list(range(k + 1)), warm=True)
     except D.DataError as e:
         sys.exit(f"train_models: {e}")
     if a.smoke:
@@ -200,15 +343,20 @@ def main(argv=None):
         if bad:
             sys.exit(f"train_models: --smoke: val_unseen shards were read: {bad}")
     if (a.check or a.smoke) and a.stage in ("all", "export") and not a.no_export:
+        t0 = time.time()
         vln_check(a)
+        summary.append(("vln models check", time.time() - t0, ""))
     total = time.time() - t_all
-    for k, v in report.items():
-        if isinstance(v, tuple):
-            print(f"train_models: {k}: {v[0]:.1f} s training, {v[1]:.1f} s export", flush=True)
+    times.set_stage(f"train_models.{a.stage}", total, {k: v for k, v, _ in summary if v is not None},
+                    extra={"summary": [[k, None if v is None else round(v, 1), n] for k, v, n in summary]})
+    print("\ntrain_models: summary (wall time)\n  stage" + " " * 37 + "seconds  note", flush=True)
+    for k, v, n in summary:
+        print(f"  {k:42s} {'-' if v is None else f'{v:7.1f}':>7s}  {n}")
+    print(f"  {'total':42s} {total:7.1f}", flush=True)
     print(f"train_models: {a.stage} done in {total:.1f} s" + (f" (smoke run under {a.data.parent})" if a.smoke else ""),
           flush=True)
     if a.smoke:
-        (a.logs / "smoke.json").write_text(json.dumps({"total_s": total, **{k: v for k, v in report.items()}}, indent=2))
+        (a.logs / "smoke.json").write_text(json.dumps({"total_s": total, "summary": summary}, indent=2))
 
 
 if __name__ == "__main__":

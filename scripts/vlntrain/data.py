@@ -2,10 +2,13 @@
 shard against the format, preprocessing identical to vln's (src/models/preprocess.rs), the
 phrases a view shows, waypoint heatmap targets, and the node-feature composition.
 
-Shard folders under the data root (target/train):
-  views/shard-NNNN.safetensors                            encoder pretraining (format vln-views/1)
-  waypoints/shard-NNNN.safetensors                        the waypoint predictors (vln-waypoints/1)
-  steps/<dataset>-<round>-shard-NNNN.safetensors          the planners (vln-steps/1)
+Shard folders under the data root (target/train), as `vln train-data` names them
+(`--prefix P` writes P-NNNN.safetensors; the older P-shard-NNNN form is read too):
+  views/<prefix>-NNNN.safetensors                         encoder pretraining (format vln-views/1)
+  waypoints/<prefix>-NNNN.safetensors                     waypoint_predictor (vln-waypoints/1)
+  steps/<dataset>-<round>-NNNN.safetensors                the planners (vln-steps/1); round 0
+                                                          recorded with --waypoint-features also
+                                                          trains FILD-Nav's waypoint predictors
 """
 import json
 import re
@@ -25,7 +28,7 @@ NUM_VIEWS, NUM_ANGLES, NUM_DISTANCES = 12, 120, 12
 HEATMAP_OFFSET = 5  # src/agents/etpnav/waypoints.rs
 
 FORMATS = {"views": "vln-views/1", "waypoints": "vln-waypoints/1", "steps": "vln-steps/1"}
-STEP_FILE = re.compile(r"^(?P<dataset>.+)-(?P<round>\d+)-shard-(?P<shard>\d+)\.safetensors$")
+STEP_FILE = re.compile(r"^(?P<dataset>.+)-(?P<round>\d+)-(?:shard-)?(?P<shard>\d+)\.safetensors$")
 
 
 class DataError(Exception):
@@ -91,11 +94,12 @@ def shard_keys(path):
 
 
 def views_shards(root):
-    return sorted((Path(root) / "views").glob("shard-*.safetensors"))
+    """Every views shard (all prefixes), sorted by name: the last one is the held-out shard."""
+    return sorted((Path(root) / "views").glob("*.safetensors"))
 
 
 def waypoint_shards(root):
-    return sorted((Path(root) / "waypoints").glob("shard-*.safetensors"))
+    return sorted((Path(root) / "waypoints").glob("*.safetensors"))
 
 
 def step_shards(root):
@@ -104,7 +108,7 @@ def step_shards(root):
     for p in sorted((Path(root) / "steps").glob("*.safetensors")):
         m = STEP_FILE.match(p.name)
         if not m:
-            raise DataError(f"{p}: not named <dataset>-<round>-shard-NNNN.safetensors")
+            raise DataError(f"{p}: not named <dataset>-<round>-NNNN.safetensors")
         out.setdefault(m["dataset"], {}).setdefault(int(m["round"]), []).append(p)
     return out
 
@@ -165,6 +169,32 @@ STEPS_SPEC = {
 }
 
 
+# FILD-Nav's waypoint inputs per step, in round-0 step shards recorded with --waypoint-features
+# (views clockwise from straight ahead, as the waypoint contracts): read as the waypoint
+# shards' names (depth_features, rgb_dino, landmark, wp_target)
+STEP_WP_SPEC = {
+    "wp_depth": ("f2", ["S", 12, 128, 4, 4]), "wp_dino": ("f2", ["S", 12, 768]), "wp_landmark": ("f2", ["S", 12, 512]),
+    "wp_target": ("u1", ["S", 120, 12]),
+}
+STEP_WP_NAMES = {"wp_depth": "depth_features", "wp_dino": "rgb_dino", "wp_landmark": "landmark", "wp_target": "wp_target"}
+
+
+def read_step_waypoints(path):
+    """The waypoint inputs and targets of a step shard, named as in a waypoint shard."""
+    have = shard_keys(path)
+    missing = [k for k in STEP_WP_SPEC if k not in have]
+    if missing:
+        raise DataError(f"{path}: no {', '.join(missing)}: FILD-Nav's waypoint predictors train on round-0 step shards "
+                        f"recorded with `vln train-data steps --waypoint-features` (docs/training.md)")
+    a, meta = read_shard(path, list(STEP_WP_SPEC))
+    check_format(meta, path, "steps")
+    check_shapes(a, path, STEP_WP_SPEC)
+    check(np.all(a["wp_target"] <= 1), path, "wp_target is not 0/1")
+    for k in ("wp_depth", "wp_dino", "wp_landmark"):
+        check(np.all(np.isfinite(a[k])), path, f"`{k}` has non-finite values")
+    return {STEP_WP_NAMES[k]: v for k, v in a.items()}
+
+
 def validate_views(arrays, meta, path):
     check_format(meta, path, "views")
     sizes = check_shapes(arrays, path, {k: v for k, v in VIEWS_SPEC.items() if k in arrays})
@@ -189,7 +219,9 @@ def validate_waypoints(arrays, meta, path):
     spec = dict(WAYPOINTS_SPEC)
     if "landmark" in arrays:
         spec["landmark"] = ("f2", ["P", 12, 512])
-    sizes = check_shapes(arrays, path, {k: v for k, v in spec.items() if k in arrays or k in WAYPOINTS_SPEC})
+    for k in ("depth_features", "wp_target"):
+        check(k in arrays, path, f"no tensor `{k}`")
+    sizes = check_shapes(arrays, path, {k: v for k, v in spec.items() if k in arrays})
     check(np.all(arrays["wp_target"] <= 1), path, "wp_target is not 0/1")
     return sizes
 
@@ -424,7 +456,9 @@ class StepShard:
 
     def __init__(self, path, dataset="", round_=0):
         self.path, self.dataset, self.round = Path(path), dataset, round_
-        self.a, self.meta = read_shard(path)
+        # the planners' tensors only (a round-0 shard's wp_* waypoint inputs are read by the
+        # FILD-Nav waypoint stage, shard by shard)
+        self.a, self.meta = read_shard(path, list(STEPS_SPEC))
         self.sizes = validate_steps(self.a, self.meta, path)
         a = self.a
         off = a["comp_offsets"]

@@ -4,8 +4,9 @@ map rules as src/maps/topo.rs applies them). For the tests and `train_models.py 
 
     .venv-torch/bin/python -m vlntrain.fake_data --out DIR [--seed 0]     (from scripts/)
 
-Writes DIR/views/shard-000{0,1}, DIR/waypoints/shard-000{0,1} and DIR/steps/ shards of
-r2r-ce-train rounds 0 and 1, rxr-ce-train round 0, r2r-ce-val_seen and r2r-ce-val_unseen.
+Writes DIR/views/{bundled,train}-0000, DIR/waypoints/{bundled,train}-0000 and DIR/steps/ shards
+of r2r-ce-train rounds 0 and 1, rxr-ce-train and r2r-ce-bundledtrain round 0, r2r-ce-val_seen
+rounds 0 and 1 and r2r-ce-val_unseen (round-0 step shards with FILD-Nav's waypoint features).
 The views are drawn from their class maps (each object class painted in a fixed colour, as
 the renderer paints the palette), so the encoders have something to learn even here.
 """
@@ -129,7 +130,7 @@ def _episode(rng, max_steps):
     return out
 
 
-def steps_shard(rng, E, vocab, specials, max_steps=5, max_len=24):
+def steps_shard(rng, E, vocab, specials, max_steps=5, max_len=24, waypoint_features=False):
     cls_id, sep_id, pad_id = specials
     eps = [_episode(rng, max_steps) for _ in range(E)]
     S = sum(len(e) for e in eps)
@@ -195,31 +196,47 @@ def steps_shard(rng, E, vocab, specials, max_steps=5, max_len=24):
               "comp_offsets": np.array(offsets, np.int64), "comp_entry": np.array(ce, np.int16),
               "comp_step": np.array(cs, np.int32), "comp_tok": np.array(ct, np.int16),
               "comp_weight": np.array(cw, np.float32)})
+    if waypoint_features:  # FILD-Nav's waypoint inputs (vln train-data steps --waypoint-features)
+        t["wp_depth"] = np.abs(f16(S, 12, 128, 4, 4))
+        t["wp_dino"] = f16(S, 12, 768)
+        t["wp_landmark"] = f16(S, 12, 512) * np.float16(0.05)
+        t["wp_target"] = _targets(rng, S)
     return t, {"format": FORMATS["steps"], "episode_ids": [f"ep{e}" for e in range(E)]}
 
 
+# (file prefix, task, shards): the four files train_models.py records, round 0 with the
+# waypoint features, a DAgger round 1 of R2R-CE train and val_seen, and a val_unseen shard that
+# nothing may read
+STEP_FILES = (("r2r-ce-train-0", "r2r", 2), ("r2r-ce-train-1", "r2r", 1), ("rxr-ce-train-0", "rxr", 1),
+              ("r2r-ce-bundledtrain-0", "r2r", 1), ("r2r-ce-val_seen-0", "r2r", 1), ("r2r-ce-val_seen-1", "r2r", 1),
+              ("r2r-ce-val_unseen-0", "r2r", 1))
+
+
 def write_all(out, seed=0, views=(2, 6), waypoints=(2, 24), episodes=6, landmark_in_waypoints=False):
-    """Every kind of shard into `out` (a data root like target/train); returns the paths."""
+    """Every kind of shard into `out` (a data root like target/train), named as `vln
+    train-data` names them (<prefix>-NNNN.safetensors; views and waypoints with the prefixes
+    `bundled` and `train`); returns the paths."""
     out = Path(out)
     rng = np.random.default_rng(seed)
     paths = []
+    prefixes = ["bundled", "train"]
     for i in range(views[0]):
-        p = out / "views" / f"shard-{i:04d}.safetensors"
+        p = out / "views" / f"{prefixes[i % 2]}-{i // 2:04d}.safetensors"
         _save(p, *views_shard(rng, views[1]))
         paths.append(p)
     for i in range(waypoints[0]):
-        p = out / "waypoints" / f"shard-{i:04d}.safetensors"
+        p = out / "waypoints" / f"{prefixes[i % 2]}-{i // 2:04d}.safetensors"
         _save(p, *waypoints_shard(rng, waypoints[1], landmark_in_waypoints))
         paths.append(p)
     bert, binfo = V.bert_tokenizer()
     xlmr, xinfo = V.xlmr_tokenizer()
     toks = {"r2r": (binfo["vocab_size"], (2, 3, 0)), "rxr": (xinfo["vocab_size"], (0, 2, 1))}
-    for name, task, shards in (("r2r-ce-train-0", "r2r", 2), ("r2r-ce-train-1", "r2r", 1), ("rxr-ce-train-0", "rxr", 1),
-                               ("r2r-ce-val_seen-0", "r2r", 1), ("r2r-ce-val_unseen-0", "r2r", 1)):
+    for name, task, shards in STEP_FILES:
         vocab, specials = toks[task]
         for i in range(shards):
-            p = out / "steps" / f"{name}-shard-{i:04d}.safetensors"
-            _save(p, *steps_shard(rng, episodes, vocab, specials, max_len=40 if task == "rxr" else 24))
+            p = out / "steps" / f"{name}-{i:04d}.safetensors"
+            _save(p, *steps_shard(rng, episodes, vocab, specials, max_len=40 if task == "rxr" else 24,
+                                  waypoint_features=name.endswith("-0")))
             paths.append(p)
     return paths
 

@@ -33,6 +33,9 @@ class Times:
         self.data = json.loads(self.path.read_text()) if self.path.is_file() else {}
 
     def set_stage(self, stage, total, modules, phases=None, extra=None):
+        """Adds (or replaces) one entry; the file is read again first, so several writers
+        (the stages, train_models.py's data commands) keep each other's entries."""
+        self.data = json.loads(self.path.read_text()) if self.path.is_file() else {}
         self.data[stage] = {"total_s": round(total, 2), "modules_s": {k: round(v, 2) for k, v in modules.items()},
                             **({"phases_s": {k: round(v, 2) for k, v in phases.items()}} if phases else {}),
                             **(extra or {})}

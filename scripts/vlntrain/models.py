@@ -7,9 +7,11 @@ hidden, 128 x 4 x 4 depth, 64 x 14 x 14 semantic, 120 x 12 heatmap) come from a 
 Training heads (the tasks of docs/training.md that are not part of a contract) live outside
 these modules, so the exported state dict is exactly the module's.
 
-STEMS maps each model file of a model set (models/trained/<stem>.onnx) to its contract,
-variant, module class and architecture; `build(stem, arch)` makes the module, `save_ckpt` /
-`load_ckpt` write and read target/train/ckpt/<stem>.pt.
+STEMS maps each model file name (<stem>.onnx) to its contract, variant, module class and
+architecture; `build(stem, arch)` makes the module. SETS are the training units (one
+checkpoint folder each, target/train/ckpt/<set>/<stem>.pt, written and read by `save_ckpt` /
+`load_ckpt`); FOLDERS the exported tree, one folder per agent variant, each file coming from
+one set (models/trained/<folder>/<stem>.onnx, shared files as relative symlinks).
 """
 import json
 import sys
@@ -301,46 +303,59 @@ class MvTopoPanoramaEncoder(nn.Module):
 
 
 class MvTopoFusion(nn.Module):
-    """mvtopo_fusion, MV-Topo Eq. 1-3: v = LN(Lin(AP(f_d))) + LN(Lin(Drop(f_r))) + LN(Lin(Drop(P(f_s))))
-    with P = max (`late-max`, the paper) or average (`late-avg`, Table III); `early-max` (Table II):
-    RGB (broadcast over the map) and the semantic map through one 1x1 conv (written as a linear
-    map of RGB plus a 1x1 conv of the map, which is the same function without a broadcast copy),
-    ReLU, max pool, LN(Lin); `none`: RGB and depth only, no `semantic` input."""
+    """mvtopo_fusion, MV-Topo Eq. 1-3, with the 768-d output as a last projection (so the
+    internal width stays small): per view
 
-    def __init__(self, fusion="late", pool="max", early_width=128, dropout=0.1):
+      late (`late-max`, the paper; `late-avg`, Table III): separate encoders per modality,
+          v = Lin(LN(Lin(AP(f_d))) + LN(Lin(Drop(f_r))) + LN(Lin(Drop(P(f_s)))))
+          with P = max or average pooling of the 14 x 14 semantic map;
+      early (`early-max`, Table II): the pooled features fused *before* one shared encoder,
+          v = Lin(LN(Lin([AP(f_d); Drop(f_r); MP(f_s)])))
+          i.e. the max-pooled semantic vector is concatenated with RGB and depth and encoded
+          jointly (one projection, one normalisation), where late fusion encodes and normalises
+          each modality on its own and sums. Pooling before fusing keeps the variant a function
+          of max-pooled semantics only, so training on the step shards' `view_sem_max` (a 1 x 1
+          map) is exact, as it is for late-max / late-avg;
+      none (Table II, RGB and depth only): v = Lin(LN(Lin(AP(f_d))) + LN(Lin(Drop(f_r)))),
+          no `semantic` input.
+
+    AP of the depth map is exact on the step shards' `view_depth` given as a 1 x 1 map."""
+
+    def __init__(self, fusion="late", pool="max", width=64, dropout=0.1, out=768):
         super().__init__()
         assert fusion in ("late", "early", "none") and pool in ("max", "avg"), (fusion, pool)
+        assert fusion != "early" or pool == "max", "early fusion is early-max"
         self.fusion, self.pool = fusion, pool
-        self.depth = nn.Linear(128, 768)
-        self.depth_ln = nn.LayerNorm(768)
         self.drop = nn.Dropout(dropout)
         if fusion in ("late", "none"):
-            self.rgb = nn.Linear(512, 768)
-            self.rgb_ln = nn.LayerNorm(768)
+            self.depth = nn.Linear(128, width)
+            self.depth_ln = nn.LayerNorm(width)
+            self.rgb = nn.Linear(512, width)
+            self.rgb_ln = nn.LayerNorm(width)
         if fusion == "late":
-            self.sem = nn.Linear(64, 768)
-            self.sem_ln = nn.LayerNorm(768)
+            self.sem = nn.Linear(64, width)
+            self.sem_ln = nn.LayerNorm(width)
         if fusion == "early":
-            self.early_rgb = nn.Linear(512, early_width, bias=False)
-            self.early_sem = nn.Conv2d(64, early_width, 1)
-            self.early = nn.Linear(early_width, 768)
-            self.early_ln = nn.LayerNorm(768)
+            self.enc = nn.Linear(128 + 512 + 64, width)
+            self.enc_ln = nn.LayerNorm(width)
+        self.proj = nn.Linear(width, out)
 
     @property
     def input_names(self):
         return ("rgb", "depth") if self.fusion == "none" else ("rgb", "depth", "semantic")
 
+    def pooled(self, semantic):
+        return semantic.amax((2, 3)) if self.pool == "max" else semantic.mean((2, 3))
+
     def forward(self, rgb, depth, semantic=None):
-        v = self.depth_ln(self.depth(depth.mean((2, 3))))
-        if self.fusion in ("late", "none"):
-            v = v + self.rgb_ln(self.rgb(self.drop(rgb)))
-        if self.fusion == "late":
-            s = semantic.amax((2, 3)) if self.pool == "max" else semantic.mean((2, 3))
-            v = v + self.sem_ln(self.sem(self.drop(s)))
-        elif self.fusion == "early":
-            x = F.relu(self.early_rgb(self.drop(rgb))[:, :, None, None] + self.early_sem(semantic))
-            v = v + self.early_ln(self.early(x.amax((2, 3))))
-        return v
+        d = depth.mean((2, 3))
+        if self.fusion == "early":
+            v = self.enc_ln(self.enc(torch.cat([d, self.drop(rgb), self.pooled(semantic)], -1)))
+        else:
+            v = self.depth_ln(self.depth(d)) + self.rgb_ln(self.rgb(self.drop(rgb)))
+            if self.fusion == "late":
+                v = v + self.sem_ln(self.sem(self.drop(self.pooled(semantic))))
+        return self.proj(v)
 
 
 # -------------------------------------------------------------------------------------------
@@ -412,12 +427,16 @@ class Planner(nn.Module):
 
 class LandmarkScorer(nn.Module):
     """landmark_scorer, FILD-Nav's E_l: F_S = Dropout(LN(ReLU(Linear([instruction; observation]))))
-    (B,512); scores = cos(F_S, landmark) (B,K) (Eq. 4; a zero landmark scores 0)."""
+    (B,512); scores = cos(F_S, landmark) (B,K) (Eq. 4; a zero landmark scores 0). `rank`: the
+    Linear(1024, 512) factored through `rank` dimensions (Linear(1024, rank), Linear(rank, 512):
+    the same function class restricted to rank <= `rank`, a quarter of the parameters at 128);
+    None keeps the full Linear."""
     input_names = ("text_features", "image_features", "landmark_features")
 
-    def __init__(self, dropout=0.1, dim=512):
+    def __init__(self, dropout=0.1, dim=512, rank=None):
         super().__init__()
-        self.fc = nn.Linear(2 * dim, dim)
+        self.fc = nn.Linear(2 * dim, dim) if rank is None else \
+            nn.Sequential(nn.Linear(2 * dim, rank, bias=False), nn.Linear(rank, dim))
         self.ln = nn.LayerNorm(dim)
         self.drop = nn.Dropout(dropout)
 
@@ -445,60 +464,148 @@ def vocab_size(kind):
     return _VOCAB[kind]
 
 
-# stem: (contract, variant, class, tokenizer kind, default arch)
+# stem: (contract, variant, class, tokenizer kind, default arch). The widths keep the whole
+# exported tree (models/trained, 37 distinct files, float16 weights) under ~15 MB: see
+# docs/training.md "Size".
+_T64 = dict(width=64, layers=2, heads=4, ff=128)
 STEMS = {
-    "clip_image": ("clip_image", "default", ClipImage, None, dict(widths=[24, 48, 96, 128])),
-    "clip_text": ("clip_text", "default", ClipText, "clip", dict(width=128, layers=2, heads=4, ff=256)),
-    "dinov2": ("dinov2", "default", DinoV2, None, dict(stem=[24, 48], width=96, layers=2, heads=4, ff=192)),
-    "semantic_encoder": ("semantic_encoder", "default", SemanticEncoder, None, dict(widths=[32, 48, 64, 96])),
-    "depth_encoder": ("depth_encoder", "default", DepthEncoder, None, dict(widths=[16, 32, 64, 96, 128])),
-    "landmark_scorer": ("landmark_scorer", "default", LandmarkScorer, None, dict()),
-    "waypoint_predictor": ("waypoint_predictor", "default", WaypointPredictor, None,
-                           dict(width=128, layers=2, heads=4, ff=256)),
+    "clip_image": ("clip_image", "default", ClipImage, None, dict(widths=[16, 32, 64, 96])),
+    "clip_text": ("clip_text", "default", ClipText, "clip", dict(width=96, layers=2, heads=4, ff=192)),
+    "dinov2": ("dinov2", "default", DinoV2, None, dict(stem=[16, 32], width=64, layers=2, heads=4, ff=128)),
+    "semantic_encoder": ("semantic_encoder", "default", SemanticEncoder, None, dict(widths=[16, 32, 48, 64])),
+    "depth_encoder": ("depth_encoder", "default", DepthEncoder, None, dict(widths=[16, 24, 32, 48, 64])),
+    "landmark_scorer": ("landmark_scorer", "default", LandmarkScorer, None, dict(rank=128)),
+    "waypoint_predictor": ("waypoint_predictor", "default", WaypointPredictor, None, dict(_T64)),
     "fild_waypoint_predictor": ("fild_waypoint_predictor", "default", FildWaypointPredictor, None,
-                                dict(width=144, layers=3, heads=12, ff=288, landmark=True)),
+                                dict(width=72, layers=3, heads=12, ff=144, landmark=True)),
     "fild_waypoint_predictor_rgbd": ("fild_waypoint_predictor", "rgbd", FildWaypointPredictor, None,
-                                     dict(width=144, layers=3, heads=12, ff=288, landmark=False)),
-    "text_encoder": ("text_encoder", "r2r", TextEncoder, "bert", dict(width=192, layers=3, heads=6, ff=384)),
-    "text_encoder_rxr": ("text_encoder", "rxr", TextEncoder, "xlmr", dict(width=192, layers=3, heads=6, ff=384)),
-    "panorama_encoder": ("panorama_encoder", "default", PanoramaEncoder, None, dict(width=192, layers=2, heads=6, ff=384)),
-    "planner": ("planner", "default", Planner, None, dict(width=192, layers=3, heads=6, ff=384)),
-    "fild_planner": ("fild_planner", "default", Planner, None, dict(width=192, layers=3, heads=6, ff=384, landmark=True)),
-    "mvtopo_fusion": ("mvtopo_fusion", "late-max", MvTopoFusion, None, dict(fusion="late", pool="max")),
-    "mvtopo_fusion_late_avg": ("mvtopo_fusion", "late-avg", MvTopoFusion, None, dict(fusion="late", pool="avg")),
-    "mvtopo_fusion_early": ("mvtopo_fusion", "early-max", MvTopoFusion, None, dict(fusion="early", pool="max")),
-    "mvtopo_fusion_none": ("mvtopo_fusion", "none", MvTopoFusion, None, dict(fusion="none", pool="max")),
-    "mvtopo_panorama_encoder": ("mvtopo_panorama_encoder", "default", MvTopoPanoramaEncoder, None,
-                                dict(width=192, layers=2, heads=6, ff=384)),
+                                     dict(width=72, layers=3, heads=12, ff=144, landmark=False)),
+    "text_encoder": ("text_encoder", "r2r", TextEncoder, "bert", dict(_T64, max_positions=256)),
+    "text_encoder_rxr": ("text_encoder", "rxr", TextEncoder, "xlmr", dict(_T64, max_positions=256)),
+    "panorama_encoder": ("panorama_encoder", "default", PanoramaEncoder, None, dict(_T64)),
+    "planner": ("planner", "default", Planner, None, dict(_T64)),
+    "fild_planner": ("fild_planner", "default", Planner, None, dict(_T64, landmark=True)),
+    "mvtopo_fusion": ("mvtopo_fusion", "late-max", MvTopoFusion, None, dict(fusion="late", pool="max", width=64)),
+    "mvtopo_fusion_late_avg": ("mvtopo_fusion", "late-avg", MvTopoFusion, None, dict(fusion="late", pool="avg", width=64)),
+    "mvtopo_fusion_early": ("mvtopo_fusion", "early-max", MvTopoFusion, None, dict(fusion="early", pool="max", width=64)),
+    "mvtopo_fusion_none": ("mvtopo_fusion", "none", MvTopoFusion, None, dict(fusion="none", pool="max", width=64)),
+    "mvtopo_panorama_encoder": ("mvtopo_panorama_encoder", "default", MvTopoPanoramaEncoder, None, dict(_T64)),
 }
 
 # Widths for the seconds-long smoke run (same code paths, same contracts).
+_T16 = dict(width=16, layers=1, heads=2, ff=32)
 TINY = {
     "clip_image": dict(widths=[8, 8, 16, 16]),
-    "clip_text": dict(width=16, layers=1, heads=2, ff=32),
-    "dinov2": dict(stem=[8, 16], width=16, layers=1, heads=2, ff=32),
+    "clip_text": dict(_T16),
+    "dinov2": dict(stem=[8, 16], **_T16),
     "semantic_encoder": dict(widths=[8, 8, 16, 16]),
     "depth_encoder": dict(widths=[4, 8, 8, 16, 16]),
-    "waypoint_predictor": dict(width=16, layers=1, heads=2, ff=32),
+    "landmark_scorer": dict(rank=16),
+    "waypoint_predictor": dict(_T16),
     "fild_waypoint_predictor": dict(width=24, layers=1, heads=12, ff=32, landmark=True),
     "fild_waypoint_predictor_rgbd": dict(width=24, layers=1, heads=12, ff=32, landmark=False),
-    "text_encoder": dict(width=16, layers=1, heads=2, ff=32),
-    "text_encoder_rxr": dict(width=16, layers=1, heads=2, ff=32),
-    "panorama_encoder": dict(width=16, layers=1, heads=2, ff=32),
-    "planner": dict(width=16, layers=1, heads=2, ff=32),
-    "fild_planner": dict(width=16, layers=1, heads=2, ff=32, landmark=True),
-    "mvtopo_fusion_early": dict(fusion="early", pool="max", early_width=16),
-    "mvtopo_panorama_encoder": dict(width=16, layers=1, heads=2, ff=32),
+    "text_encoder": dict(_T16),
+    "text_encoder_rxr": dict(_T16),
+    "panorama_encoder": dict(_T16),
+    "planner": dict(_T16),
+    "fild_planner": dict(_T16, landmark=True),
+    "mvtopo_fusion": dict(fusion="late", pool="max", width=16),
+    "mvtopo_fusion_late_avg": dict(fusion="late", pool="avg", width=16),
+    "mvtopo_fusion_early": dict(fusion="early", pool="max", width=16),
+    "mvtopo_fusion_none": dict(fusion="none", pool="max", width=16),
+    "mvtopo_panorama_encoder": dict(_T16),
 }
 
-STAGE_STEMS = {
-    "encoders": ["clip_image", "clip_text", "dinov2", "semantic_encoder", "depth_encoder", "landmark_scorer"],
-    "waypoints": ["waypoint_predictor", "fild_waypoint_predictor", "fild_waypoint_predictor_rgbd"],
-    "planner": ["text_encoder", "text_encoder_rxr", "panorama_encoder", "planner", "fild_planner",
-                "mvtopo_fusion", "mvtopo_fusion_late_avg", "mvtopo_fusion_early", "mvtopo_fusion_none",
-                "mvtopo_panorama_encoder"],
-}
 MVTOPO_FUSIONS = ["mvtopo_fusion", "mvtopo_fusion_late_avg", "mvtopo_fusion_early", "mvtopo_fusion_none"]
+SHARED = ["clip_image", "clip_text", "dinov2", "semantic_encoder", "depth_encoder", "landmark_scorer"]
+TOKENIZER_STEMS = ["clip_text", "text_encoder", "text_encoder_rxr"]  # <stem>.tokenizer.json beside each
+
+# -------------------------------------------------------------------------------------------
+# Training units ("sets": each trained once, checkpoints in <ckpt>/<set>/<stem>.pt) and the
+# exported tree (models/trained/<folder>/, one folder per agent variant of docs/training.md)
+# -------------------------------------------------------------------------------------------
+# The planner sets: every one trained end to end from the same step shards, batches, budget
+# and seed. set: (the set's stems, MV-Topo fusion stem or None)
+PLANNER_SETS = {
+    "etpnav": ["text_encoder", "text_encoder_rxr", "panorama_encoder", "planner"],
+    "fild": ["text_encoder", "text_encoder_rxr", "panorama_encoder", "fild_planner"],
+    "mv-topo": ["text_encoder", "text_encoder_rxr", "mvtopo_fusion", "mvtopo_panorama_encoder", "planner"],
+    "mv-topo-late-avg": ["text_encoder", "text_encoder_rxr", "mvtopo_fusion_late_avg", "mvtopo_panorama_encoder", "planner"],
+    "mv-topo-early": ["text_encoder", "text_encoder_rxr", "mvtopo_fusion_early", "mvtopo_panorama_encoder", "planner"],
+    "mv-topo-none": ["text_encoder", "text_encoder_rxr", "mvtopo_fusion_none", "mvtopo_panorama_encoder", "planner"],
+}
+SETS = {
+    "shared": list(SHARED),
+    "etpnav": ["waypoint_predictor"] + PLANNER_SETS["etpnav"],
+    "fild": ["fild_waypoint_predictor", "fild_waypoint_predictor_rgbd"] + PLANNER_SETS["fild"],
+    **{k: v for k, v in PLANNER_SETS.items() if k.startswith("mv-topo")},
+}
+# the stage that trains each (set, stem)
+STAGE_OF = {**{("shared", s): "encoders" for s in SHARED}, ("etpnav", "waypoint_predictor"): "waypoints",
+            ("fild", "fild_waypoint_predictor"): "fild_waypoints", ("fild", "fild_waypoint_predictor_rgbd"): "fild_waypoints",
+            **{(k, s): "planner" for k, v in PLANNER_SETS.items() for s in v}}
+
+
+def _folder(*parts):
+    out = {}
+    for p in parts:
+        out.update(p)
+    return out
+
+
+_ETP_PLANNER = {s: "etpnav" for s in PLANNER_SETS["etpnav"]}
+_FILD_PLANNER = {s: "fild" for s in PLANNER_SETS["fild"]}
+_SH = lambda *stems: {s: "shared" for s in stems}  # noqa: E731
+
+# folder: {stem: the set its file comes from}. Exactly the files the folder's agent variant
+# loads (src/agents: the ETPNav backbone loads waypoint_predictor, panorama_encoder, planner and
+# the text encoders before FILD-Nav / MV-Topo replace some of its stages, so those are there
+# too: ETPNav's files, loaded and unused), except etpnav/, which also holds every shared encoder
+# (vln train-data steps records all view features with it).
+FOLDERS = {
+    "shared": _SH(*SHARED),
+    "etpnav": _folder(_SH(*SHARED), {"waypoint_predictor": "etpnav"}, _ETP_PLANNER),
+    # FILD-Nav Table 2: landmarks.waypoint x landmarks.node
+    "fild-nav": _folder(_SH("clip_image", "clip_text", "dinov2", "depth_encoder", "landmark_scorer"),
+                        {"waypoint_predictor": "etpnav", "planner": "etpnav", "fild_waypoint_predictor": "fild"},
+                        _FILD_PLANNER),
+    "fild-nav-waypoint": _folder(_SH("clip_image", "clip_text", "dinov2", "depth_encoder", "landmark_scorer"),
+                                 {"waypoint_predictor": "etpnav", "fild_waypoint_predictor": "fild"}, _ETP_PLANNER),
+    "fild-nav-node": _folder(_SH("clip_image", "clip_text", "dinov2", "depth_encoder", "landmark_scorer"),
+                             {"waypoint_predictor": "etpnav", "planner": "etpnav", "fild_waypoint_predictor_rgbd": "fild"},
+                             _FILD_PLANNER),
+    "fild-nav-none": _folder(_SH("clip_image", "dinov2", "depth_encoder"),
+                             {"waypoint_predictor": "etpnav", "fild_waypoint_predictor_rgbd": "fild"}, _ETP_PLANNER),
+    # MV-Topo Tables II / III
+    **{k: _folder(_SH("clip_image", "depth_encoder", *(() if k == "mv-topo-none" else ("semantic_encoder",))),
+                  {"waypoint_predictor": "etpnav", "panorama_encoder": "etpnav"}, {s: k for s in PLANNER_SETS[k]})
+       for k in ("mv-topo", "mv-topo-late-avg", "mv-topo-early", "mv-topo-none")},
+}
+# files a folder holds beyond what its agent loads: etpnav/ is also the model folder of `vln
+# train-data steps`, which records every encoder's view features and FILD-Nav's waypoint inputs
+FOLDER_EXTRA = {"etpnav": ["clip_text", "dinov2", "landmark_scorer", "semantic_encoder"]}
+# each folder's agent and options (what `vln models check --config` builds on it)
+FOLDER_AGENTS = {
+    "etpnav": ("etpnav", {}),
+    "fild-nav": ("fild-nav", {"landmarks": {"waypoint": True, "node": True}}),
+    "fild-nav-waypoint": ("fild-nav", {"landmarks": {"waypoint": True, "node": False}}),
+    "fild-nav-node": ("fild-nav", {"landmarks": {"waypoint": False, "node": True}}),
+    "fild-nav-none": ("fild-nav", {"landmarks": {"waypoint": False, "node": False}}),
+    "mv-topo": ("mv-topo", {"fusion": "late", "semantic_pool": "max"}),
+    "mv-topo-late-avg": ("mv-topo", {"fusion": "late", "semantic_pool": "avg"}),
+    "mv-topo-early": ("mv-topo", {"fusion": "early", "semantic_pool": "max"}),
+    "mv-topo-none": ("mv-topo", {"fusion": "none"}),
+}
+
+
+def file_homes():
+    """(set, stem) -> the folder holding the real file: the first folder (in FOLDERS order)
+    that has it; every other folder with that file links to it."""
+    homes = {}
+    for folder, files in FOLDERS.items():
+        for stem, src in files.items():
+            homes.setdefault((src, stem), folder)
+    return homes
 
 
 def arch_for(stem, preset="default"):

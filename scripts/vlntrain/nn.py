@@ -147,3 +147,41 @@ class ResBlock(nn.Module):
 def stage(cin, cout, stride=2, blocks=1):
     """A downsampling 3x3 conv and `blocks` residual blocks."""
     return nn.Sequential(conv_bn(cin, cout, 3, stride), *[ResBlock(cout) for _ in range(blocks)])
+
+
+# -------------------------------------------------------------------------------------------
+# Export preparation: BatchNorm folded into the convolutions, weights rounded to float16
+# -------------------------------------------------------------------------------------------
+def fold_batchnorm(module):
+    """Fold every BatchNorm2d that follows a Conv2d (conv_bn's Sequential, ResBlock's c2 / bn)
+    into the conv (eval mode; weight * gamma / sqrt(var + eps), bias likewise) and replace it by
+    Identity, in place. The function is unchanged; the exporter would fold the same constants,
+    but after rounding to float16 the folded weights must be the ones PyTorch holds (what the
+    agreement check compares), so the fold happens here, before the rounding."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+    module.eval()
+    for m in list(module.modules()):
+        if isinstance(m, nn.Sequential):
+            kids = list(m._modules.items())
+            for (ka, a), (kb, b) in zip(kids, kids[1:]):
+                if isinstance(a, nn.Conv2d) and isinstance(b, nn.BatchNorm2d):
+                    m._modules[ka] = fuse_conv_bn_eval(a, b)
+                    m._modules[kb] = nn.Identity()
+        if isinstance(m, ResBlock) and isinstance(m.bn, nn.BatchNorm2d):
+            m.c2 = fuse_conv_bn_eval(m.c2, m.bn)
+            m.bn = nn.Identity()
+    left = [n for n, m in module.named_modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    if left:
+        raise ValueError(f"BatchNorm layers not after a Conv2d, not folded: {left}")
+    return module
+
+
+def round_to_float16(module):
+    """Every floating-point parameter and buffer rounded to the nearest float16 value (kept in
+    its own dtype), in place: the module then computes exactly what a file with float16 weights
+    (cast to float32 when loaded) computes."""
+    with torch.no_grad():
+        for t in list(module.parameters()) + list(module.buffers()):
+            if t.is_floating_point():
+                t.copy_(t.to(torch.float16).to(t.dtype))
+    return module

@@ -49,6 +49,8 @@ class Config:
     val_views: int = 384
     val_panoramas: int = 256
     tag: str = ""  # appended to the stage's log, plot and times names (DAgger rounds: ".round1")
+    warm_start: bool = False  # planner: start every set from its previous chosen checkpoint
+    planner_sets: list = None  # planner: the sets to train (None: all of models.PLANNER_SETS)
 
     def __post_init__(self):
         if self.smoke:
@@ -118,9 +120,11 @@ class Stage:
         self.archs[stem] = arch
         return M.build(stem, arch)
 
-    def save(self, stem, module, meta, heads=None, last=False):
-        path = self.cfg.ckpt / ("last" if last else "") / f"{stem}.pt"
-        M.save_ckpt(path, stem, self.archs[stem], module, {"stage": self.name, "seed": self.cfg.seed, **meta}, heads)
+    def save(self, set_, stem, module, meta, heads=None, last=False):
+        """<ckpt>/<set>/<stem>.pt (the chosen checkpoint) or <ckpt>/last/<set>/<stem>.pt."""
+        path = ckpt_path(self.cfg.ckpt, set_, stem, last)
+        M.save_ckpt(path, stem, self.archs[stem], module, {"stage": self.name + self.cfg.tag, "set": set_,
+                                                            "seed": self.cfg.seed, **meta}, heads)
         tok = M.STEMS[stem][3]
         if tok:
             import models_vocab as V
@@ -137,6 +141,10 @@ class Stage:
 
 def say(msg):
     print(msg, flush=True)
+
+
+def ckpt_path(root, set_, stem, last=False):
+    return Path(root) / ("last" if last else "") / set_ / f"{stem}.pt"
 
 
 # -------------------------------------------------------------------------------------------
@@ -395,7 +403,7 @@ def stage_encoders(cfg):
 
     def checkpoint(g, metric, last=False):
         for m in groups[g][0]:
-            st.save(m, mods[m], {"step": steps[g], "val_loss": metric, "task": g}, heads=heads, last=last)
+            st.save("shared", m, mods[m], {"step": steps[g], "val_loss": metric, "task": g}, heads=heads, last=last)
 
     for m in mods.values():
         m.train()
@@ -434,8 +442,8 @@ def stage_encoders(cfg):
             del arr
         epoch += 1
     # E_l on the chosen CLIP towers
-    clip_image, _ = M.load_ckpt(cfg.ckpt / "clip_image.pt")
-    clip_text, _ = M.load_ckpt(cfg.ckpt / "clip_text.pt")
+    clip_image, _ = M.load_ckpt(ckpt_path(cfg.ckpt, "shared", "clip_image"))
+    clip_text, _ = M.load_ckpt(ckpt_path(cfg.ckpt, "shared", "clip_text"))
     with st.timer("landmark_scorer"):
         train_landmark_scorer(st, clip_image.eval(), clip_text.eval(), texts, concepts, train_shards, val_shards)
     modules_s = {"clip_image": st.timer.total.get("clip", 0) , "clip_text": st.timer.total.get("clip", 0),
@@ -572,24 +580,25 @@ def train_landmark_scorer(st, clip_image, clip_text, texts, concepts, train_shar
                     f"cos gap (shown - not shown) {gap:.3f}")
                 if vl.item() < best:
                     best = vl.item()
-                    st.save("landmark_scorer", scorer, {"step": i + 1, "val_loss": best}, heads=head)
+                    st.save("shared", "landmark_scorer", scorer, {"step": i + 1, "val_loss": best}, heads=head)
             else:
-                st.save("landmark_scorer", scorer, {"step": i + 1, "train_loss": loss.item()}, heads=head)
-    st.save("landmark_scorer", scorer, {"step": total, "val_loss": best}, heads=head, last=True)
+                st.save("shared", "landmark_scorer", scorer, {"step": i + 1, "train_loss": loss.item()}, heads=head)
+    st.save("shared", "landmark_scorer", scorer, {"step": total, "val_loss": best}, heads=head, last=True)
 
 
 # -------------------------------------------------------------------------------------------
-# Stage `waypoints`
+# Stages `waypoints` (waypoint_predictor, waypoint shards) and `fild_waypoints` (FILD-Nav's two
+# predictors, the waypoint features of the round-0 step shards)
 # -------------------------------------------------------------------------------------------
-WP_STEMS = ["waypoint_predictor", "fild_waypoint_predictor", "fild_waypoint_predictor_rgbd"]
-
-
-def load_waypoints(path, with_landmark):
-    names = ["depth_features", "rgb_dino", "wp_target", "profile"] + (["landmark"] if with_landmark else [])
-    arr, meta = D.read_shard(path, names)
+def load_waypoints(path):
+    arr, meta = D.read_shard(path, ["depth_features", "wp_target"])
     D.validate_waypoints(arr, meta, path)
-    heat = D.raw_from_rolled(D.gaussian_heatmap(arr["wp_target"]))
-    return arr, heat
+    return arr, D.raw_from_rolled(D.gaussian_heatmap(arr["wp_target"]))
+
+
+def load_step_waypoints(path):
+    arr = D.read_step_waypoints(path)
+    return arr, D.raw_from_rolled(D.gaussian_heatmap(arr["wp_target"]))
 
 
 def waypoint_loss(logits, heat):
@@ -605,44 +614,25 @@ def waypoint_loss(logits, heat):
     return bce + 0.2 * ce
 
 
-def wp_inputs(stem, arr, idx, with_landmark):
+def wp_inputs(stem, arr, idx):
     d = torch.from_numpy(arr["depth_features"][idx].astype(np.float32))
     if stem == "waypoint_predictor":
         return (d,)
     r = torch.from_numpy(arr["rgb_dino"][idx].astype(np.float32))
     if stem == "fild_waypoint_predictor_rgbd":
         return (r, d)
-    lm = torch.from_numpy(arr["landmark"][idx].astype(np.float32)) if with_landmark else torch.zeros(len(idx), 12, 512)
-    return (r, d, lm)
+    return (r, d, torch.from_numpy(arr["landmark"][idx].astype(np.float32)))
 
 
-def stage_waypoints(cfg):
-    st = Stage(cfg, "waypoints")
-    shards = D.waypoint_shards(cfg.root)
-    if not shards:
-        raise D.DataError(f"no waypoint shards in {cfg.root / 'waypoints'} (docs/training.md: vln records them with the trained encoders)")
-    train_shards, val_shards = (shards[:-1], shards[-1:]) if len(shards) > 1 else (shards, [])
-    with_landmark = all("landmark" in D.shard_keys(p) for p in shards)
-    mods = {s: st.build(s) for s in WP_STEMS}
-    notes = {}
-    if not with_landmark:
-        # No landmark features in the shards: the default variant's landmark branch is trained
-        # on zeros. Its Linear starts and (with zero input, zero gradient) stays at zero, so the
-        # branch adds LayerNorm's bias only: a constant, the same whatever F_U vln feeds.
-        with torch.no_grad():
-            mods["fild_waypoint_predictor"].lm.weight.zero_()
-            mods["fild_waypoint_predictor"].lm.bias.zero_()
-        notes["fild_waypoint_predictor"] = ("the waypoint shards carry no landmark features: the landmark branch was "
-                                            "trained on zeros (its Linear is zero, so F_U has no effect)")
-        say("train[waypoints]: NOTE " + notes["fild_waypoint_predictor"])
+def train_waypoint_predictors(st, set_, stems, train_paths, load, val):
+    """The predictors `stems` on the same batches (the shards of train_paths in a seeded order,
+    panoramas shuffled within each) for the `waypoints` budget; each keeps its checkpoint with
+    the lowest held-out loss (`val`: (arrays, heatmaps) or None: the last one)."""
+    cfg = st.cfg
+    mods = {s: st.build(s) for s in stems}
     total = cfg.budget("waypoints")
     opt = {s: adamw(m.parameters(), LR["transformer"]) for s, m in mods.items()}
     sched = {s: Schedule(opt[s], total, LR["transformer"]) for s in mods}
-    val = None
-    if val_shards:
-        arr, heat = load_waypoints(val_shards[0], with_landmark)
-        k = min(cfg.val_panoramas, arr["wp_target"].shape[0])
-        val = ({n: a[:k] for n, a in arr.items()}, heat[:k])
     best = {s: float("inf") for s in mods}
     step = 0
     bs = cfg.batch("waypoints")
@@ -654,7 +644,7 @@ def stage_waypoints(cfg):
         with torch.no_grad():
             for k in range(0, len(heat), bs):
                 idx = np.arange(k, min(k + bs, len(heat)))
-                lg = m(*wp_inputs(stem, arr, idx, with_landmark))
+                lg = m(*wp_inputs(stem, arr, idx))
                 losses.append(waypoint_loss(lg, torch.from_numpy(heat[idx])).item() * len(idx))
                 logits.append(lg.numpy())
         m.train()
@@ -665,8 +655,8 @@ def stage_waypoints(cfg):
         m.train()
     epoch = 0
     while step < total:
-        for path in [train_shards[i] for i in st.rng.permutation(len(train_shards))]:
-            arr, heat = load_waypoints(path, with_landmark)
+        for path in [train_paths[i] for i in st.rng.permutation(len(train_paths))]:
+            arr, heat = load(path)
             order = st.rng.permutation(arr["wp_target"].shape[0])
             for k in range(0, len(order), bs):
                 if step >= total:
@@ -676,7 +666,7 @@ def stage_waypoints(cfg):
                 for s, m in mods.items():
                     with st.timer(s):
                         sched[s].step(step)
-                        loss = waypoint_loss(m(*wp_inputs(s, arr, idx, with_landmark)), h)
+                        loss = waypoint_loss(m(*wp_inputs(s, arr, idx)), h)
                         opt[s].zero_grad(set_to_none=True)
                         loss.backward()
                         clip_grads(m.parameters())
@@ -688,19 +678,67 @@ def stage_waypoints(cfg):
                         if val is not None:
                             vl, prec, rec = evaluate(s)
                             st.log(s, step, "val", loss=vl, peak_precision=prec, gt_recall=rec)
-                            say(f"train[waypoints]: {s} step {step}/{total} val loss {vl:.4f} "
+                            say(f"train[{st.name}]: {s} step {step}/{total} val loss {vl:.4f} "
                                 f"peak precision {prec:.3f} recall {rec:.3f}")
                             if vl < best[s]:
                                 best[s] = vl
-                                st.save(s, m, {"step": step, "val_loss": vl, "peak_precision": prec, "gt_recall": rec,
-                                               **({"note": notes[s]} if s in notes else {})})
+                                st.save(set_, s, m, {"step": step, "val_loss": vl, "peak_precision": prec, "gt_recall": rec})
                         else:
-                            st.save(s, m, {"step": step, **({"note": notes[s]} if s in notes else {})})
+                            st.save(set_, s, m, {"step": step})
             del arr
         epoch += 1
     for s, m in mods.items():
-        st.save(s, m, {"step": step, **({"note": notes[s]} if s in notes else {})}, last=True)
-    return st.finish({s: st.timer.total.get(s, 0.0) for s in mods}, extra={"notes": notes, "steps": step})
+        st.save(set_, s, m, {"step": step, "val_loss_best": best[s]}, last=True)
+    return mods, step
+
+
+def stage_waypoints(cfg):
+    """waypoint_predictor (set etpnav) on the waypoint shards; the last shard is held out."""
+    st = Stage(cfg, "waypoints")
+    shards = D.waypoint_shards(cfg.root)
+    if not shards:
+        raise D.DataError(f"no waypoint shards in {cfg.root / 'waypoints'} (docs/training.md: vln records them with the trained encoders)")
+    train_shards, val_shards = (shards[:-1], shards[-1:]) if len(shards) > 1 else (shards, [])
+    say(f"train[waypoints]: waypoint_predictor on {len(train_shards)} shards, held out: {[p.name for p in val_shards] or 'none'}")
+    val = None
+    if val_shards:
+        arr, heat = load_waypoints(val_shards[0])
+        k = min(cfg.val_panoramas, arr["wp_target"].shape[0])
+        val = ({n: x[:k] for n, x in arr.items()}, heat[:k])
+    mods, steps = train_waypoint_predictors(st, "etpnav", ["waypoint_predictor"], train_shards, load_waypoints, val)
+    return st.finish({s: st.timer.total.get(s, 0.0) for s in mods}, extra={"steps": steps, "held_out": [str(p) for p in val_shards]})
+
+
+def round0_step_shards(cfg):
+    """(train paths, val_seen paths) of the round-0 step shards (the teacher-forced ones, which
+    carry FILD-Nav's waypoint features); val_unseen is never listed."""
+    by = D.step_shards(cfg.root) if (cfg.root / "steps").is_dir() else {}
+    train = [p for d in sorted(by) if "train" in d for p in by[d].get(0, [])]
+    val = [p for d in sorted(by) if "val_seen" in d for p in by[d].get(0, [])]
+    return train, val
+
+
+def stage_fild_waypoints(cfg):
+    """fild_waypoint_predictor (with F_U) and fild_waypoint_predictor_rgbd (set fild) on the
+    same batches of the round-0 step shards' wp_depth / wp_dino / wp_landmark / wp_target;
+    checkpoints chosen on the val_seen round-0 step shards' held-out loss."""
+    st = Stage(cfg, "fild_waypoints")
+    train, val_paths = round0_step_shards(cfg)
+    if not train:
+        raise D.DataError(f"no round-0 training step shards in {cfg.root / 'steps'} (FILD-Nav's waypoint predictors "
+                          f"train on `vln train-data steps --policy oracle --waypoint-features`)")
+    say(f"train[fild_waypoints]: {len(train)} round-0 training step shards, validation on {[p.name for p in val_paths] or 'none'}")
+    val = None
+    if val_paths:
+        parts = [load_step_waypoints(p) for p in val_paths]
+        arr = {k: np.concatenate([x[0][k] for x in parts]) for k in parts[0][0]}
+        heat = np.concatenate([x[1] for x in parts])
+        pick = np.sort(np.random.default_rng(cfg.seed + 5).permutation(len(heat))[:cfg.val_panoramas])
+        val = ({k: x[pick] for k, x in arr.items()}, heat[pick])
+    stems = ["fild_waypoint_predictor", "fild_waypoint_predictor_rgbd"]
+    mods, steps = train_waypoint_predictors(st, "fild", stems, train, load_step_waypoints, val)
+    return st.finish({s: st.timer.total.get(s, 0.0) for s in mods},
+                     extra={"steps": steps, "train_shards": [str(p) for p in train], "val_shards": [str(p) for p in val_paths]})
 
 
 # -------------------------------------------------------------------------------------------
@@ -787,7 +825,39 @@ def ce_acc(logits, label):
     return loss, (logits.argmax(1) == label).float().mean()
 
 
+def set_forward(kind, mods, fusion_stem=None):
+    """The training forward of one planner set: (batch, task) -> (logits, label). Every module
+    of the set is trained (end to end)."""
+    text = {"r2r": mods["text_encoder"], "rxr": mods["text_encoder_rxr"]}
+    if kind == "mvtopo":
+        planner, fusion, mvpano = mods["planner"], mods[fusion_stem], mods["mvtopo_panorama_encoder"]
+        net = PlannerNet(text, None, planner)
+
+        def forward(b, t):
+            kvs, tadd = net.text_side(planner, net.txt(b, t), b)
+            return net.logits(planner, kvs, tadd, b, mvtopo_nodes(fusion, fusion_stem, mvpano, b)), b["label"]
+        return forward
+    planner = mods["fild_planner" if kind == "fild" else "planner"]
+    net = PlannerNet(text, mods["panorama_encoder"], planner)
+
+    def forward(b, t):
+        kvs, tadd = net.text_side(planner, net.txt(b, t), b)
+        lm = landmark_features(b) if kind == "fild" else None
+        return net.logits(planner, kvs, tadd, b, net.node_features(b), lm), b["label"]
+    return forward
+
+
+def set_kind(name):
+    return "mvtopo" if name.startswith("mv-topo") else name
+
+
 def stage_planner(cfg):
+    """Every planner set of models.PLANNER_SETS trained end to end (its text encoders, its
+    panorama encoder or fusion + MV-Topo panorama encoder, its planner) on the same batch
+    sequence, budget and seed: the sets step in lockstep, batch by batch, each from the same
+    initial seed; each keeps the checkpoint with the best mean teacher-forced accuracy on the
+    val_seen step shards. cfg.warm_start: start every set from its chosen checkpoint of the
+    previous round (DAgger), else from the seeded initialisation."""
     st = Stage(cfg, "planner")
     by_ds = D.step_shards(cfg.root)
     if not by_ds:
@@ -798,17 +868,20 @@ def stage_planner(cfg):
     if not train_ds:
         raise D.DataError(f"no training step shards (datasets found: {sorted(by_ds)})")
     rounds = set(cfg.rounds) if cfg.rounds else None
-    say(f"train[planner]: training on {train_ds} (rounds {sorted(rounds) if rounds else 'all'}), checkpoints chosen "
-        f"on {val_ds or 'nothing (no val_seen shards: the last checkpoint is kept)'}; not read: {ignored}")
+    sets = list(cfg.planner_sets or M.PLANNER_SETS)
+    say(f"train[planner]: sets {sets}; training on {train_ds} (rounds {sorted(rounds) if rounds else 'all'}), "
+        f"checkpoints chosen on {val_ds or 'nothing (no val_seen shards: the last checkpoint is kept)'} (same rounds); "
+        f"not read: {ignored}; {'warm start from the previous checkpoints' if cfg.warm_start else 'seeded initialisation'}")
     train = {t: D.StepData([sh for d in train_ds if task_of(d) == t for sh in D.load_steps(by_ds[d], d, rounds)])
              for t in ("r2r", "rxr")}
     train = {t: v for t, v in train.items() if len(v)}
-    val = {d: D.StepData(D.load_steps(by_ds[d], d)) for d in val_ds}
+    val = {d: D.StepData(D.load_steps(by_ds[d], d, rounds)) for d in val_ds}
+    val = {d: v for d, v in val.items() if len(v)}
     for t, v in train.items():
         say(f"train[planner]: {t}: {len(v)} episodes, {v.n_steps} planning steps")
     bs = cfg.batch("steps")
     total = cfg.budget("planner")
-    # the same batch order for every path (the "same budget" of the variants)
+    # the same batch order for every set (the "same budget" of the variants)
     rng = np.random.default_rng(cfg.seed + 7)
     weights = np.array([train[t].n_steps for t in train], np.float64)
     plan = []  # (task, episodes)
@@ -822,151 +895,112 @@ def stage_planner(cfg):
     if "rxr" not in train:
         notes["text_encoder_rxr"] = "no rxr-ce training shards: text_encoder_rxr is untrained (random init)"
         say("train[planner]: NOTE " + notes["text_encoder_rxr"])
+    WANT = ("tokens", "views", "landmark")
+    val_batches = {d: [(task_of(d), to_t(D.make_batch(data, eps, PAD[task_of(d)], WANT)))
+                       for eps in data.batches(np.random.default_rng(0), bs, shuffle=False)] for d, data in val.items()}
 
-    def evaluate(fn):
-        accs, n = {}, 0
-        for d, data in val.items():
-            t = task_of(d)
-            hit = cnt = 0
-            with torch.no_grad():
-                for eps in data.batches(np.random.default_rng(0), bs, shuffle=False):
-                    lg, label = fn(to_t(D.make_batch(data, eps, PAD[t], WANT)), t)
+    # every set: its modules from the same seed (or its previous checkpoints), optimiser, forward
+    runs = {}
+    for name in sets:
+        stems = M.PLANNER_SETS[name]
+        seed_all(cfg.seed, cfg.threads)
+        mods = {s: st.build(s) for s in stems}
+        if cfg.warm_start:
+            missing = [s for s in stems if not ckpt_path(cfg.ckpt, name, s).is_file()]
+            if missing:
+                raise D.DataError(f"--warm-start: no previous checkpoints {[str(ckpt_path(cfg.ckpt, name, s)) for s in missing]}")
+            for s in stems:
+                m, ck = M.load_ckpt(ckpt_path(cfg.ckpt, name, s))
+                if ck["arch"] != st.archs[s]:
+                    raise D.DataError(f"--warm-start: {ckpt_path(cfg.ckpt, name, s)} has architecture {ck['arch']}, "
+                                      f"this run builds {st.archs[s]}")
+                mods[s] = m
+        params = [p for m in mods.values() for p in m.parameters()]
+        opt = adamw(params, LR["planner"])
+        fstem = next((s for s in stems if s in M.MVTOPO_FUSIONS), None)
+        runs[name] = {"mods": mods, "params": params, "opt": opt, "sched": Schedule(opt, total, LR["planner"]),
+                      "forward": set_forward(set_kind(name), mods, fstem), "best": -1.0, "best_info": {}}
+        for m in mods.values():
+            m.train()
+        say(f"train[planner]: set {name}: {', '.join(f'{s} {M.parameters(m):,}' for s, m in mods.items())} parameters")
+    seed_all(cfg.seed, cfg.threads)
+
+    def evaluate(run):
+        for m in run["mods"].values():
+            m.eval()
+        accs = {}
+        with torch.no_grad():
+            for d, batches in val_batches.items():
+                hit = cnt = 0
+                for t, b in batches:
+                    lg, label = run["forward"](b, t)
                     hit += int((lg.argmax(1) == label).sum())
                     cnt += len(label)
-            accs[d] = hit / max(cnt, 1)
+                accs[d] = hit / max(cnt, 1)
+        for m in run["mods"].values():
+            m.train()
         return accs
 
-    WANT = ("tokens", "views", "landmark")
-    phases = {}
+    def save(name, meta, last=False):
+        for s, m in runs[name]["mods"].items():
+            st.save(name, s, m, {**meta, **({"note": notes[s]} if s in notes else {})}, last=last)
 
-    # ---- ETPNav: text encoders + panorama encoder + planner, end to end
-    t0 = time.time()
-    text = {"r2r": st.build("text_encoder"), "rxr": st.build("text_encoder_rxr")}
-    pano, planner = st.build("panorama_encoder"), st.build("planner")
-    net = PlannerNet(text, pano, planner)
-    etp_mods = {"text_encoder": text["r2r"], "text_encoder_rxr": text["rxr"], "panorama_encoder": pano, "planner": planner}
-    etp_params = [p for m in etp_mods.values() for p in m.parameters()]
-
-    def etp_forward(b, t):
-        kvs, tadd = net.text_side(planner, net.txt(b, t), b)
-        return net.logits(planner, kvs, tadd, b, net.node_features(b)), b["label"]
-
-    train_path(st, "etpnav", etp_mods, etp_params, etp_forward, plan, train, evaluate, notes, LR["planner"])
-    phases["etpnav"] = time.time() - t0
-
-    # ---- the variants on the chosen (frozen) shared modules, the same batches
-    shared = {s: M.load_ckpt(cfg.ckpt / f"{s}.pt")[0].eval() for s in etp_mods}
-    for m in shared.values():
-        m.requires_grad_(False)
-    fnet = PlannerNet({"r2r": shared["text_encoder"], "rxr": shared["text_encoder_rxr"]}, shared["panorama_encoder"],
-                      shared["planner"])
-
-    t0 = time.time()
-    fild = st.build("fild_planner")
-
-    def fild_forward(b, t):
-        with torch.no_grad():
-            txt = fnet.txt(b, t)
-            img = fnet.node_features(b)
-        kvs, tadd = fnet.text_side(fild, txt, b)
-        return fnet.logits(fild, kvs, tadd, b, img, landmark_features(b)), b["label"]
-
-    train_path(st, "fild", {"fild_planner": fild}, list(fild.parameters()), fild_forward, plan, train, evaluate,
-               notes, LR["planner"])
-    phases["fild"] = time.time() - t0
-
-    t0 = time.time()
-    fusions = {s: st.build(s) for s in M.MVTOPO_FUSIONS}
-    mvpano = st.build("mvtopo_panorama_encoder")
-    mv_mods = {**fusions, "mvtopo_panorama_encoder": mvpano}
-    frozen_planner = shared["planner"]
-
-    def mv_forward(b, t, which=None):
-        with torch.no_grad():
-            kvs, tadd = fnet.text_side(frozen_planner, fnet.txt(b, t), b)
-        outs = []
-        for s in (which or M.MVTOPO_FUSIONS):
-            img = mvtopo_nodes(fusions[s], s, mvpano, b)
-            outs.append(fnet.logits(frozen_planner, kvs, tadd, b, img))
-        return outs, b["label"]
-
-    train_path(st, "mvtopo", mv_mods, [p for m in mv_mods.values() for p in m.parameters()], mv_forward, plan,
-               train, evaluate, notes, LR["planner"], multi=M.MVTOPO_FUSIONS)
-    phases["mvtopo"] = time.time() - t0
-    modules_s = {"text_encoder": phases["etpnav"], "text_encoder_rxr": phases["etpnav"],
-                 "panorama_encoder": phases["etpnav"], "planner": phases["etpnav"], "fild_planner": phases["fild"],
-                 **{s: phases["mvtopo"] for s in mv_mods}}
-    return st.finish(modules_s, phases, extra={
-        "note": "modules of one phase train jointly and carry the phase's time: etpnav (text encoders, panorama "
-                "encoder, planner end to end), fild (fild_planner on the chosen frozen text and panorama encoders), "
-                "mvtopo (the four fusion variants and the MV-Topo panorama encoder, on the chosen frozen planner)",
+    t_batches = 0.0
+    for i, (task, eps) in enumerate(plan):
+        t0 = time.perf_counter()
+        b = to_t(D.make_batch(train[task], eps, PAD[task], WANT))
+        t_batches += time.perf_counter() - t0
+        for name, run in runs.items():
+            with st.timer(name):
+                run["sched"].step(i)
+                out, label = run["forward"](b, task)
+                loss, acc = ce_acc(out, label)
+                run["opt"].zero_grad(set_to_none=True)
+                loss.backward()
+                clip_grads(run["params"])
+                run["opt"].step()
+            st.log(name, i + 1, "train", loss=loss.item(), acc=acc.item())
+        if (i + 1) % cfg.every == 0 or i + 1 == len(plan):
+            for name, run in runs.items():
+                with st.timer(name + ".eval"):
+                    accs = evaluate(run)
+                mean = float(np.mean(list(accs.values()))) if accs else float("nan")
+                vals = {f"acc_{d}": x for d, x in accs.items()}
+                st.log(name, i + 1, "val", acc=mean, **vals)
+                say(f"train[planner]: {name} step {i + 1}/{len(plan)} val_seen teacher-forced accuracy {mean:.4f} {vals}")
+                if not np.isnan(mean) and mean > run["best"]:
+                    run["best"], run["best_info"] = mean, {"step": i + 1, **vals}
+                    save(name, {"step": i + 1, "val_seen_acc": mean, **vals})
+                elif np.isnan(mean):
+                    save(name, {"step": i + 1, "note_ckpt": "no val_seen shards: the latest checkpoint"})
+    for name, run in runs.items():
+        save(name, {"step": len(plan), "val_seen_acc_best": run["best"]}, last=True)
+    summary = {name: {"val_seen_acc": (run["best"] if run["best"] >= 0 else None), **run["best_info"],
+                      "train_s": round(st.timer.total.get(name, 0.0), 1), "eval_s": round(st.timer.total.get(name + ".eval", 0.0), 1),
+                      "s_per_step": round(st.timer.total.get(name, 0.0) / max(1, len(plan)), 4),
+                      "parameters": sum(M.parameters(m) for m in run["mods"].values())}
+               for name, run in runs.items()}
+    write_val_summary(cfg, summary, {"train_datasets": train_ds, "val_datasets": val_ds, "rounds": sorted(rounds) if rounds else "all",
+                                     "steps": total, "seed": cfg.seed, "warm_start": cfg.warm_start})
+    for name, r in summary.items():
+        say(f"train[planner]: {name}: best val_seen teacher-forced accuracy {r['val_seen_acc']} (step {r.get('step')}), "
+            f"{r['s_per_step']:.3f} s per step")
+    modules_s = {f"{name}/{s}": st.timer.total.get(name, 0.0) for name, run in runs.items() for s in run["mods"]}
+    return st.finish(modules_s, {name: st.timer.total.get(name, 0.0) for name in runs}, extra={
+        "note": "each set's modules train jointly (end to end) and carry the set's time; batches are built once per step "
+                "for all sets (batch_s)", "batch_s": round(t_batches, 2), "sets": summary,
         "notes": notes, "train_datasets": train_ds, "val_datasets": val_ds, "not_read": ignored, "steps": total})
 
 
-def train_path(st, name, mods, params, forward, plan, train, evaluate, notes, lr, multi=None):
-    """One planner path on the batch plan: cross-entropy on the oracle's label over the valid
-    entries; the checkpoint with the best mean teacher-forced accuracy on the val_seen shards
-    is kept (`multi`: several variants' logits per batch, losses averaged, checkpoint on their
-    mean accuracy, per-variant accuracies logged)."""
-    cfg = st.cfg
-    opt = adamw(params, lr)
-    sched = Schedule(opt, len(plan), lr)
-    for m in mods.values():
-        m.train()
-    best = -1.0
-    log_as = name if multi is None else name
-
-    def ev():
-        for m in mods.values():
-            m.eval()
-        if multi is None:
-            accs = evaluate(forward)
-            mean = float(np.mean(list(accs.values()))) if accs else float("nan")
-            per = {}
-        else:
-            per = {}
-            for k, s in enumerate(multi):
-                accs = evaluate(lambda b, t, s=s: (forward(b, t, [s])[0][0], b["label"]))
-                per[s] = float(np.mean(list(accs.values()))) if accs else float("nan")
-            mean = float(np.mean(list(per.values())))
-            accs = {}
-        for m in mods.values():
-            m.train()
-        return mean, accs, per
-
-    def save(meta, last=False):
-        for s, m in mods.items():
-            st.save(s, m, {**meta, **({"note": notes[s]} if s in notes else {})}, last=last)
-
-    for i, (task, eps) in enumerate(plan):
-        data = train[task]
-        b = to_t(D.make_batch(data, eps, PAD[task], ("tokens", "views", "landmark")))
-        with st.timer(name):
-            sched.step(i)
-            out, label = forward(b, task)
-            if multi is None:
-                loss, acc = ce_acc(out, label)
-                info = {"loss": loss.item(), "acc": acc.item()}
-            else:
-                parts = [ce_acc(o, label) for o in out]
-                loss = sum(p[0] for p in parts) / len(parts)
-                info = {"loss": loss.item(), **{f"acc_{s}": p[1].item() for s, p in zip(multi, parts)}}
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            clip_grads(params)
-            opt.step()
-        st.log(log_as, i + 1, "train", **info)
-        if (i + 1) % cfg.every == 0 or i + 1 == len(plan):
-            mean, accs, per = ev()
-            vals = {**{f"acc_{d}": a for d, a in accs.items()}, **{f"acc_{s}": a for s, a in per.items()}}
-            st.log(log_as, i + 1, "val", acc=mean, **vals)
-            say(f"train[planner]: {name} step {i + 1}/{len(plan)} val_seen teacher-forced accuracy {mean:.4f} {vals}")
-            if not np.isnan(mean) and mean > best:
-                best = mean
-                save({"step": i + 1, "val_seen_acc": mean, **vals})
-            elif np.isnan(mean):
-                save({"step": i + 1, "note_ckpt": "no val_seen shards: the latest checkpoint"})
-    save({"step": len(plan), "val_seen_acc_best": best}, last=True)
+def write_val_summary(cfg, summary, info):
+    """<logs>/planner_val_seen.json: per round (the stage tag) and set, the chosen checkpoint's
+    val_seen teacher-forced accuracy."""
+    path = cfg.logs / "planner_val_seen.json"
+    data = json.loads(path.read_text()) if path.is_file() else {}
+    data["planner" + cfg.tag] = {"sets": summary, **info}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2))
 
 
-STAGES = {"encoders": stage_encoders, "waypoints": stage_waypoints, "planner": stage_planner}
+STAGES = {"encoders": stage_encoders, "waypoints": stage_waypoints, "fild_waypoints": stage_fild_waypoints,
+          "planner": stage_planner}
