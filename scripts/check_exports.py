@@ -6,8 +6,9 @@
   1. scripts/make_fake_checkpoints.py --out DIR/checkpoints --bad   (random init, published layouts)
   2. scripts/export_checkpoints.py {clip, bert, ddppo, etpnav, vln} ... --record, as separate
      processes with the command lines a user types, into DIR/models/{clip,bert,ddppo,etpnav,vln}
-     (vln: every module of the trained set, scripts/vlntrain, from random-init checkpoints in
-     train_models.py's layout)
+     (vln: the whole model tree of the trained set, scripts/vlntrain, from random-init
+     checkpoints in train_models.py's layout: every file once, float16 weights, and the
+     variant folders' symlinks)
      (the etpnav set also gets the depth encoder and OpenAI's CLIP from the ETPNav checkpoint,
      so it is a whole ETPNav model set from one file); --record writes
      `<model>.check.safetensors` beside every file: seeded inputs at two sizes of each symbolic
@@ -188,18 +189,25 @@ def main():
         _, seconds[f"export_{name}"] = run([exp, *args])
 
     modules = []
+    import onnx
     for f in sorted(models.rglob("*.onnx")):
+        if f.is_symlink():  # the vln tree's shared files: checked where they are (and loaded through links below)
+            continue
         check = f.with_name(f.stem + ".check.safetensors")
-        import onnx
-        meta = {p.key: p.value for p in onnx.load(str(f), load_external_data=False).metadata_props}
-        modules.append({"set": f.parent.name, "onnx": str(f), "check": str(check), "contract": meta["vln.contract"]})
+        m = onnx.load(str(f), load_external_data=False)
+        meta = {p.key: p.value for p in m.metadata_props}
+        fp16 = sum(1 for i in m.graph.initializer if i.data_type == onnx.TensorProto.FLOAT16)
+        modules.append({"set": str(f.parent.relative_to(models)), "onnx": str(f), "check": str(check),
+                        "contract": meta["vln.contract"], "bytes": f.stat().st_size, "fp16_initializers": fp16,
+                        "weights": meta.get("vln.weights", "float32")})
+    vln_tree = {folder: sorted(p.name for p in (models / "vln" / folder).glob("*.onnx")) for folder in E.VM.FOLDERS}
 
     bad = []
     for name, args, defect in (
             ("ddppo", ["ddppo", "--ckpt", paths["bad_ddppo"]], paths["defects"]["ddppo"]),
             ("waypoint", ["etpnav", "--etpnav", paths["etpnav_checkout"], "--wp-ckpt", paths["bad_waypoint"]],
              paths["defects"]["waypoint"]),
-            ("vln", ["vln", "--ckpt", paths["bad_vln"], "--only", "planner"], paths["defects"]["vln"])):
+            ("vln", ["vln", "--ckpt", paths["bad_vln"], "--only", "etpnav/planner"], paths["defects"]["vln"])):
         dst = out / "bad-out" / name
         p, _ = run([exp, *args, "--out", dst], expect_ok=False)
         left = sorted(x.name for x in dst.iterdir()) if dst.exists() else []
@@ -215,7 +223,7 @@ def main():
     for m in modules:
         if m["contract"] not in ("clip_text", "text_encoder"):
             continue
-        if m["set"] == "vln":
+        if m["set"].startswith("vln/"):
             # the synthetic tokenizers build_models.py writes, rebuilt here as their source
             stem = Path(m["onnx"]).stem
             src = vln_toks / f"{stem}.json"
@@ -232,8 +240,12 @@ def main():
 
     seconds["total"] = time.time() - t_all
     import transformers
+    files, _ = E.tree_sizes(models / "vln")  # the set itself, without the agreement recordings
+    total = sum(files.values())
     report = {"stamp": want, "torch": torch.__version__, "transformers": transformers.__version__,
               "commands": commands, "modules": modules, "bad": bad, "tamper": tamper, "tokenizers": toks,
+              "vln_tree": {"folders": vln_tree, "agents": {k: list(v) for k, v in E.VM.FOLDER_AGENTS.items()},
+                           "extra": E.VM.FOLDER_EXTRA, "bytes": files, "total_bytes": total},
               "seconds": seconds}
     report_path.write_text(json.dumps(report, indent=2))
     print(f"check_exports: {len(modules)} exported files, report {report_path} ({seconds['total']:.0f} s)")

@@ -1006,13 +1006,7 @@ def export_vln(a, out):
     if missing:
         fail(f"vln: {d} lacks the checkpoints {', '.join(missing)} ({'given with --only' if a.only else 'the whole tree needs all of them; --only SET[/STEM] exports some'})")
     homes = VM.file_homes()
-    res, toks = {}, {}
-    shared = out / "shared"
-    shared.mkdir(parents=True, exist_ok=True)
-    for stem in VM.TOKENIZER_STEMS:  # the tokenizers every text model of the tree is trained with
-        tpath = shared / f"{stem}.tokenizer.json"
-        V.write_json(VM.tokenizer_json(VM.STEMS[stem][3])[0], tpath)
-        toks[stem] = tpath
+    jobs = []  # every checkpoint is read and loaded strictly before anything is written
     for st, stem in targets:
         path = d / st / f"{stem}.pt"
         contract, variant, cls, tok_kind, _ = VM.STEMS[stem]
@@ -1043,6 +1037,16 @@ def export_vln(a, out):
         optional = [n for n in module.input_names if any(s[0] == n and is_optional(s) for s in CONTRACTS[contract][0])]
         if tuple(x[0] for x in contract_inputs(contract, optional)) != tuple(module.input_names):
             fail(f"{stem}: the module's inputs {module.input_names} are not the `{contract}` contract's order")
+        jobs.append((st, stem, module, arch, tok_json, meta, optional))
+    res, toks = {}, {}
+    shared = out / "shared"
+    shared.mkdir(parents=True, exist_ok=True)
+    for stem in VM.TOKENIZER_STEMS:  # the tokenizers every text model of the tree is trained with
+        tpath = shared / f"{stem}.tokenizer.json"
+        V.write_json(VM.tokenizer_json(VM.STEMS[stem][3])[0], tpath)
+        toks[stem] = tpath
+    for st, stem, module, arch, tok_json, meta, optional in jobs:
+        contract, variant = VM.STEMS[stem][:2]
         folder = out / homes[(st, stem)]
         folder.mkdir(parents=True, exist_ok=True)
         res[f"{homes[(st, stem)]}/{stem}"] = export(

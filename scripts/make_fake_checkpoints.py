@@ -23,16 +23,16 @@ files' structure, key names and shapes, so the exporter runs on them exactly as 
                                   weights), "config", "optim_state", "iteration"}
   DIR/etpnav/data/wp_pred/check_cwp_bestdist_hfov90
                                   {"predictor": {"state_dict": BinaryDistPredictor_TRM}}
-  DIR/vln/<stem>.pt               scripts/train_models.py's checkpoints (vlntrain/1) of every module
-                                  of vln's own model set (scripts/vlntrain/models.py, default widths),
-                                  random init with BatchNorm statistics and LayerNorm affines moved off
-                                  their defaults, so the export check sees every parameter
+  DIR/vln/<set>/<stem>.pt         scripts/train_models.py's checkpoints (vlntrain/1) of every file of
+                                  vln's own model tree (scripts/vlntrain/models.py SETS, default
+                                  widths), random init with BatchNorm statistics and LayerNorm affines
+                                  moved off their defaults, so the export check sees every parameter
 
 Tokenizers are the synthetic world's (scripts/models_vocab.py) padded to the published vocabulary
 sizes: WordPiece to 30522 with [unused*] entries, CLIP's BPE to 49408 with the start/end tokens
 at 49406/49407 as in CLIP. --bad also writes DIR/bad/*: DD-PPO and waypoint checkpoints with one
 key renamed, one tensor of a wrong shape and one key deleted, and vln's own planner
-checkpoint (bad/vln/planner.pt) with the same three defects.
+checkpoint (bad/vln/etpnav/planner.pt) with the same three defects.
 """
 import argparse
 import json
@@ -183,7 +183,7 @@ def write_vln(out, seed):
     """vln's own modules as train_models.py saves them, random init (nothing is trained here)."""
     from vlntrain import models as VM
     d = out / "vln"
-    for i, stem in enumerate(VM.STEMS):
+    for i, (st, stem) in enumerate(VM.file_homes()):  # every file of the model tree, each set its own
         arch = VM.arch_for(stem)
         m = seeded(seed + 100 + i, lambda: VM.build(stem, arch))
         g = torch.Generator().manual_seed(seed + 200 + i)
@@ -197,7 +197,7 @@ def write_vln(out, seed):
                     t.mul_(torch.rand(t.shape, generator=g) + 0.5)
                 elif name.endswith("weight") and t.dim() == 1 and t.is_floating_point():
                     t.mul_(1 + torch.randn(t.shape, generator=g) * 0.05)
-        VM.save_ckpt(d / f"{stem}.pt", stem, arch, m, meta={"random_init": True, "seed": seed + 100 + i})
+        VM.save_ckpt(d / st / f"{stem}.pt", stem, arch, m, meta={"random_init": True, "seed": seed + 100 + i})
     return {"vln": str(d)}
 
 
@@ -232,11 +232,11 @@ def write_bad(out, paths):
     torch.save(w, str(bad / "waypoint-defects"))
     # vln's own planner checkpoint (train_models.py's layout) with the same three defects
     from vlntrain import models as VM
-    ck = torch.load(str(Path(paths["vln"]) / "planner.pt"), map_location="cpu", weights_only=True)
+    ck = torch.load(str(Path(paths["vln"]) / "etpnav" / "planner.pt"), map_location="cpu", weights_only=True)
     ck["state_dict"] = damage(ck["state_dict"], "", DEFECTS["vln"])
-    (bad / "vln").mkdir(parents=True, exist_ok=True)
-    torch.save(ck, str(bad / "vln" / "planner.pt"))
-    assert VM.read_ckpt(bad / "vln" / "planner.pt")["stem"] == "planner"
+    (bad / "vln" / "etpnav").mkdir(parents=True, exist_ok=True)
+    torch.save(ck, str(bad / "vln" / "etpnav" / "planner.pt"))
+    assert VM.read_ckpt(bad / "vln" / "etpnav" / "planner.pt")["stem"] == "planner"
     return {"bad_ddppo": str(bad / "ddppo-defects.pth"), "bad_waypoint": str(bad / "waypoint-defects"),
             "bad_vln": str(bad / "vln"),
             "defects": {k: dict(zip(("renamed_from", "renamed_to", "misshaped", "deleted"), v)) for k, v in DEFECTS.items()}}

@@ -1,10 +1,12 @@
 //! Real checkpoint layouts through vln: scripts/check_exports.py makes random-init checkpoints
 //! in the published file layouts (CLIP ViT-B/32 and BERT folders, the DD-PPO .pth, ETPNav's
 //! ckpt.iter*.pth and waypoint predictor) and in the layout of vln's own trained set
-//! (scripts/train_models.py's checkpoints of every module of scripts/vlntrain), exports them
-//! with scripts/export_checkpoints.py and records seeded inputs and PyTorch's outputs beside
-//! each file; here every file is loaded with `Model::load` and run with `Model::run`, and each
-//! output must be within 1e-4 of PyTorch.
+//! (scripts/train_models.py's checkpoints of every file of the model tree of scripts/vlntrain,
+//! exported with float16 weights into one folder per agent variant), exports them with
+//! scripts/export_checkpoints.py and records seeded inputs and PyTorch's outputs beside each
+//! file (for the float16 exports: of the module with its weights rounded to float16); here every
+//! file is loaded with `Model::load` and run with `Model::run`, and each output must be within
+//! 1e-4 of PyTorch.
 //!
 //! Needs .venv-torch (`bash scripts/setup.sh --torch`); without it these tests fail. The first
 //! run takes about three minutes on two cores (a rerun with unchanged scripts reuses the files).
@@ -109,14 +111,14 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     for c in vln::models::CONTRACTS.iter().map(|c| c.name) {
         assert!(contracts.contains(c), "no export for contract {c}: {contracts:?}");
     }
-    // the trained set: every model file a pipeline loads (stem = file name)
+    // the trained tree: every model file a pipeline loads (stem = file name), each in a folder
     let vln_files: std::collections::BTreeSet<String> = modules
         .iter()
-        .filter(|m| m["set"] == "vln")
+        .filter(|m| is_vln(m["set"].as_str().unwrap()))
         .map(|m| Path::new(m["onnx"].as_str().unwrap()).file_stem().unwrap().to_string_lossy().into_owned())
         .collect();
     for f in VLN_FILES {
-        assert!(vln_files.contains(*f), "the vln set has no {f}.onnx: {vln_files:?}");
+        assert!(vln_files.contains(*f), "the vln tree has no {f}.onnx: {vln_files:?}");
     }
     let mut rows = Vec::new();
     let mut failures = Vec::new();
@@ -125,7 +127,12 @@ fn exported_checkpoints_match_pytorch_through_vln() {
         let model = Model::load(&rt, &onnx, None).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(model.contract.name, m["contract"].as_str().unwrap(), "{}", onnx.display());
         let set = m["set"].as_str().unwrap();
-        assert_eq!(model.meta("vln.size"), Some(if set == "vln" { "trained" } else { "checkpoint" }), "{}", onnx.display());
+        assert_eq!(model.meta("vln.size"), Some(if is_vln(set) { "trained" } else { "checkpoint" }), "{}", onnx.display());
+        if is_vln(set) {
+            // float16 weights (a Cast to float32 feeds each), float32 inputs and outputs
+            assert!(model.meta("vln.weights").is_some_and(|w| w.starts_with("float16")), "{}: {:?}", onnx.display(), model.meta("vln.weights"));
+            assert!(m["fp16_initializers"].as_u64().unwrap() > 0, "{}", onnx.display());
+        }
         let (st, meta) = read_safetensors(Path::new(m["check"].as_str().unwrap()));
         let cases: usize = meta["cases"].parse().unwrap();
         assert!(cases >= 2, "{}: {cases} cases (two sizes of every axis are needed)", onnx.display());
@@ -163,8 +170,9 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     }
     assert!(failures.is_empty(), "outputs further than {TOL} from PyTorch: {failures:?}");
 
-    // and `vln models check` accepts every exported set as it stands
-    for set in ["clip", "bert", "ddppo", "etpnav", "vln"] {
+    // and `vln models check` accepts every exported set (every folder of the vln tree) as it stands
+    let sets = ["clip", "bert", "ddppo", "etpnav"].map(String::from).into_iter().chain(std::iter::once("shared").chain(VLN_FOLDERS.iter().map(|(f, _, _)| *f)).map(|f| format!("vln/{f}")));
+    for set in sets {
         let dir = check_out().join("models").join(set);
         let reports = check_dir(&dir, &RuntimeOptions::with_threads(2, 1)).unwrap();
         assert!(!reports.is_empty(), "{}", dir.display());
@@ -270,7 +278,7 @@ fn export_refuses_bad_checkpoints_and_broken_exports() {
 fn exported_tokenizers_match_their_sources() {
     let rep = report();
     let toks = rep["tokenizers"].as_array().unwrap();
-    assert_eq!(toks.len(), 7, "clip_text (HF, ETPNav's, vln's), the BERT and ETPNav text encoders, vln's two: {toks:?}");
+    assert_eq!(toks.len(), 17, "clip_text (HF, ETPNav's, vln's), the BERT and ETPNav text encoders, vln's twelve (two per planner set): {toks:?}");
     for t in toks {
         let onnx = PathBuf::from(t["onnx"].as_str().unwrap());
         let tok = TextTokenizer::for_model(&onnx, t["contract"].as_str().unwrap(), 80).unwrap();
@@ -281,6 +289,76 @@ fn exported_tokenizers_match_their_sources() {
     }
 }
 
+fn is_vln(set: &str) -> bool {
+    set.starts_with("vln/")
+}
+
+/// The folders of vln's trained tree (scripts/vlntrain/models.py FOLDERS): folder, agent, its
+/// options (as in an eval config's [agent] table).
+const VLN_FOLDERS: &[(&str, &str, &str)] = &[
+    ("etpnav", "etpnav", ""),
+    ("fild-nav", "fild-nav", "landmarks = { waypoint = true, node = true }"),
+    ("fild-nav-waypoint", "fild-nav", "landmarks = { waypoint = true, node = false }"),
+    ("fild-nav-node", "fild-nav", "landmarks = { waypoint = false, node = true }"),
+    ("fild-nav-none", "fild-nav", "landmarks = { waypoint = false, node = false }"),
+    ("mv-topo", "mv-topo", "fusion = \"late\"\nsemantic_pool = \"max\""),
+    ("mv-topo-late-avg", "mv-topo", "fusion = \"late\"\nsemantic_pool = \"avg\""),
+    ("mv-topo-early", "mv-topo", "fusion = \"early\"\nsemantic_pool = \"max\""),
+    ("mv-topo-none", "mv-topo", "fusion = \"none\""),
+];
+/// What etpnav/ holds beyond what the `etpnav` agent loads: `vln train-data steps` records every
+/// encoder's features (and FILD-Nav's waypoint inputs) with that folder.
+const ETPNAV_EXTRA: &[&str] = &["clip_text.onnx", "dinov2.onnx", "landmark_scorer.onnx", "semantic_encoder.onnx"];
+
+fn onnx_names(dir: &Path) -> std::collections::BTreeSet<String> {
+    std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".onnx"))
+        .collect()
+}
+
+/// Each folder of the vln tree holds exactly the files its agent variant loads (etpnav/: and
+/// the recording encoders); shared files are relative symlinks into the tree; the tree with
+/// float16 weights at the default widths fits the size budget.
+#[test]
+fn vln_tree_folders_hold_exactly_what_their_variants_load() {
+    let tree = check_out().join("models/vln");
+    let rep = report();
+    for (folder, agent, opts) in VLN_FOLDERS {
+        let dir = tree.join(folder);
+        let mut options: toml::Table = toml::from_str(opts).unwrap();
+        options.insert("models".into(), toml::Value::String(dir.display().to_string()));
+        options.insert("waypoints".into(), "model".into());
+        options.insert("planner".into(), "model".into());
+        let ctx = vln::agents::BuildContext::new(1, 0);
+        vln::agents::build(agent, &options, &ctx).unwrap_or_else(|e| panic!("{folder}: agent `{agent}` cannot use {}: {e}", dir.display()));
+        let loaded: std::collections::BTreeSet<String> =
+            ctx.models.models().iter().map(|m| m.path.rsplit('/').next().unwrap().to_string()).collect();
+        let mut have = onnx_names(&dir);
+        if *folder == "etpnav" {
+            for x in ETPNAV_EXTRA {
+                assert!(have.remove(*x), "etpnav/ lacks {x}");
+            }
+        }
+        assert_eq!(loaded, have, "{folder}: the files `{agent}` ({opts}) loads vs the folder's");
+        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+            let p = entry.path();
+            let meta = std::fs::symlink_metadata(&p).unwrap();
+            if meta.file_type().is_symlink() {
+                let target = std::fs::read_link(&p).unwrap();
+                assert!(target.is_relative() && target.starts_with(".."), "{}: links to {}", p.display(), target.display());
+                let real = dir.join(&target);
+                assert!(real.is_file() && !std::fs::symlink_metadata(&real).unwrap().file_type().is_symlink(), "{}: dangling or chained link {}", p.display(), target.display());
+            }
+        }
+    }
+    let total = rep["vln_tree"]["total_bytes"].as_u64().unwrap();
+    println!("vln tree: {} files, {:.2} MB", rep["vln_tree"]["bytes"].as_object().unwrap().len(), total as f64 / 1e6);
+    assert!(total <= 18_000_000, "the vln tree is {total} bytes, more than the 18 MB budget");
+}
+
 /// The model files of vln's trained set (scripts/vlntrain/models.py STEMS).
 const VLN_FILES: &[&str] = &[
     "clip_image", "clip_text", "dinov2", "semantic_encoder", "depth_encoder", "landmark_scorer", "waypoint_predictor",
@@ -289,32 +367,26 @@ const VLN_FILES: &[&str] = &[
     "mvtopo_panorama_encoder",
 ];
 
-/// The vln set (random init in train_models.py's checkpoint layout, exported as the trained
-/// set is) runs every learned pipeline end to end: ETPNav (R2R-CE and RxR-CE, so both text
-/// encoders), FILD-Nav with both landmark switches on and with the `rgbd` waypoint predictor,
-/// and MV-Topo with each fusion variant.
+/// The vln tree (random init in train_models.py's checkpoint layout, exported as the trained
+/// tree is) runs every learned pipeline end to end, each variant on its own folder: ETPNav
+/// (R2R-CE and RxR-CE, so both text encoders), FILD-Nav's four Table 2 variants and MV-Topo's
+/// four fusion variants.
 #[test]
 fn exported_vln_set_runs_every_pipeline() {
-    let models = check_out().join("models/vln");
+    let tree = check_out().join("models/vln");
     let t = tempfile::tempdir().unwrap();
     let r2r = vec![crate::support::tiny_data().join("r2r-ce/val_unseen.mcap")];
     let both = crate::support::tiny_files();
-    let m = models.display();
-    for (name, files, agent) in [
-        ("etp", &both, format!("name = \"etpnav\"\nmodels = \"{m}\"\nwaypoints = \"model\"\nplanner = \"model\"")),
-        ("fild", &r2r, format!("name = \"fild-nav\"\nmodels = \"{m}\"")),
-        ("fild_rgbd", &r2r, format!("name = \"fild-nav\"\nmodels = \"{m}\"\n[agent.landmarks]\nwaypoint = false")),
-        ("mv_late", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"")),
-        ("mv_avg", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"\nsemantic_pool = \"avg\"")),
-        ("mv_early", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"\nfusion = \"early\"")),
-        ("mv_none", &r2r, format!("name = \"mv-topo\"\nmodels = \"{m}\"\nfusion = \"none\"")),
-    ] {
-        let cfg = crate::support::write_eval_config(t.path(), &format!("vln_{name}"), files, &agent, "[metrics]\nmax_steps = 40\n");
+    for (folder, agent, opts) in VLN_FOLDERS {
+        let m = tree.join(folder);
+        let files = if *folder == "etpnav" { &both } else { &r2r };
+        let lines = format!("name = \"{agent}\"\nmodels = \"{}\"\nwaypoints = \"model\"\nplanner = \"model\"\n{opts}", m.display());
+        let cfg = crate::support::write_eval_config(t.path(), &format!("vln_{}", folder.replace('-', "_")), files, &lines, "[metrics]\nmax_steps = 40\n");
         let (_, recs) = crate::support::eval_run(&cfg, &[]);
-        assert!(!recs.is_empty(), "{name}");
+        assert!(!recs.is_empty(), "{folder}");
         for r in &recs {
-            assert!(r.metrics.is_some() && r.excluded.is_none(), "{name} {}: {:?}", r.episode_id, r.excluded);
-            assert!(!r.agent["steps"].as_array().unwrap().is_empty(), "{name} {}: no planning step", r.episode_id);
+            assert!(r.metrics.is_some() && r.excluded.is_none(), "{folder} {}: {:?}", r.episode_id, r.excluded);
+            assert!(!r.agent["steps"].as_array().unwrap().is_empty(), "{folder} {}: no planning step", r.episode_id);
         }
     }
 }
