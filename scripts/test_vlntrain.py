@@ -7,6 +7,7 @@ The last test runs `train_models.py all --smoke`: every stage (and a DAgger roun
 steps on fake shards, the export of the whole model tree through export_checkpoints.py and
 `vln models check` on every variant folder (about a minute on the 2-core machine).
 """
+import os
 import shutil
 import subprocess
 import sys
@@ -344,6 +345,98 @@ class SmokeChain(unittest.TestCase):
                 self.assertTrue((base / f"ckpt/{st}/{stem}.pt").is_file(), f"{st}/{stem}")
                 self.assertTrue((base / f"ckpt/last/{st}/{stem}.pt").is_file(), f"{st}/{stem}")
         self.assertIn("vln models check", p.stdout)
+
+
+class AllWithDataCommands(unittest.TestCase):
+    """`train_models.py all` outside --smoke: vln's data commands (here vlntrain/fake_vln.py in
+    the binary's place), in the documented order, with markers, then every stage on what they
+    wrote, a DAgger round included."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = Path(tempfile.mkdtemp())
+        cls.vln = cls.tmp / "vln"
+        cls.vln.write_text(f"#!/bin/sh\nexec {sys.executable} {HERE / 'vlntrain/fake_vln.py'} \"$@\"\n")
+        cls.vln.chmod(0o755)
+        cls.log = cls.tmp / "vln.log"
+        budgets = ["clip=2", "dinov2=2", "semantic_encoder=2", "depth_encoder=2", "landmark_scorer=2",
+                   "landmark_panoramas=4", "waypoints=2", "planner=2"]
+        cls.args = ["all", "--vln", str(cls.vln), "--data", str(cls.tmp / "data"), "--out", str(cls.tmp / "models"),
+                    "--plots", str(cls.tmp / "plots"), "--arch", "tiny", "--eval-every", "1", "--dagger", "1",
+                    *[x for b in budgets for x in ("--budget", b)]]
+        env = dict(os.environ, FAKE_VLN_LOG=str(cls.log))
+        cls.p = subprocess.run([sys.executable, str(HERE / "train_models.py"), *cls.args], capture_output=True, text=True, env=env)
+        cls.chain = cls.calls(cls) if cls.log.is_file() else []
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp)
+
+    def calls(self):
+        import json
+        return [json.loads(x) for x in self.log.read_text().splitlines()]
+
+    def test_the_chain_runs_the_data_commands_in_order(self):
+        self.assertEqual(self.p.returncode, 0, self.p.stdout[-4000:] + self.p.stderr[-4000:])
+        calls = self.chain
+        argv = [c["argv"] for c in calls]
+        kinds = [a[0] if a[0] == "synth" else f"{a[1]}:{a[a.index('--prefix') + 1]}" for a in argv]
+        self.assertEqual(kinds, ["synth", "views:train", "views:bundled", "waypoints:train", "waypoints:bundled",
+                                 "steps:r2r-ce-train-0", "steps:rxr-ce-train-0", "steps:r2r-ce-bundledtrain-0",
+                                 "steps:r2r-ce-val_seen-0", "steps:r2r-ce-train-1", "steps:rxr-ce-train-1",
+                                 "steps:r2r-ce-bundledtrain-1", "steps:r2r-ce-val_seen-1"])
+        data, models = self.tmp / "data", self.tmp / "models"
+        self.assertEqual(argv[0], ["synth", "--plan", "configs/synth_train.toml", "--out", str(data / "episodes")])
+        self.assertEqual(argv[2], ["train-data", "views", "--plan", "configs/synth.toml", "--scenes", "episodes/scenes",
+                                   "--splits", "r2r-ce/train", "--per-scene", "16", "--prefix", "bundled", "--out", str(data / "views")])
+        self.assertEqual(argv[3][argv[3].index("--models") + 1], str(models / "shared"))
+        self.assertEqual(argv[3][argv[3].index("--per-scene") + 1], "100")
+        for a, c in zip(argv[5:9], calls[5:9]):  # round 0: the oracle, the waypoint features, the ETPNav folder
+            self.assertEqual(a[a.index("--models") + 1], str(models / "etpnav"))
+            self.assertIn("--waypoint-features", a)
+            self.assertEqual(a[a.index("--policy") + 1], "oracle")
+            # the waypoint predictor and (untrained) text_encoder_rxr are there before round 0
+            self.assertLessEqual({"waypoint_predictor.onnx", "text_encoder_rxr.onnx", "text_encoder_rxr.tokenizer.json",
+                                  "semantic_encoder.onnx", "landmark_scorer.onnx"}, set(c["models_files"]))
+        self.assertEqual(argv[5][argv[5].index("--episodes") + 1], str(data / "episodes/r2r-ce/train.mcap"))
+        self.assertEqual(argv[7][argv[7].index("--episodes") + 1], "episodes/r2r-ce/train.mcap")
+        for a in argv[9:]:
+            self.assertNotIn("--waypoint-features", a)
+            self.assertEqual(a[a.index("--policy") + 1:a.index("--policy") + 4], ["dagger", "--beta", "0.5"])
+        for d, prefixes in (("views", ["train", "bundled"]), ("waypoints", ["train", "bundled"]),
+                            ("steps", ["r2r-ce-train-0", "r2r-ce-val_seen-1"])):
+            for pre in prefixes:
+                self.assertTrue((data / d / f"{pre}.done").is_file(), f"{d}/{pre}")
+        import json
+        times = json.loads((data / "logs/times.json").read_text())
+        self.assertIn("data.views.train", times)
+        self.assertIn("data.steps.r2r-ce-val_seen-1", times)
+        self.assertLessEqual({"encoders", "waypoints", "fild_waypoints", "planner.round0", "planner.round1"}, set(times))
+        placeholder = json.loads({p.key: p.value for p in __import__("onnx").load(str(models / "etpnav/planner.onnx")).metadata_props}["vln.trained"])
+        self.assertNotIn("placeholder", placeholder)  # the planner stage replaced the untrained files
+        self.assertIn("summary (wall time)", self.p.stdout)
+
+    def test_done_datasets_are_skipped_and_unfinished_ones_redone(self):
+        self.assertEqual(self.p.returncode, 0, self.p.stdout[-2000:] + self.p.stderr[-2000:])
+        import argparse
+        import train_models as TM
+        from vlntrain.logs import Times
+        data = self.tmp / "data"
+        a = argparse.Namespace(vln=str(self.vln), data=data, out=self.tmp / "models", beta=0.5)
+        os.environ["FAKE_VLN_LOG"] = str(self.log)
+        summary = []
+        d = TM.Data(a, Times(data / "logs/times.json"), summary)
+        n = len(self.calls())
+        d.synth(), d.views(), d.waypoints(), d.steps(0), d.steps(1)
+        self.assertEqual(len(self.calls()), n)  # everything done already
+        self.assertTrue(all(note == "skipped (done)" for _, _, note in summary))
+        (data / "views/train.done").unlink()
+        stale = data / "views/train-0007.safetensors"
+        stale.write_bytes(b"partial")
+        d.views()
+        self.assertFalse(stale.exists())
+        self.assertEqual(len(self.calls()), n + 1)
+        self.assertTrue((data / "views/train.done").is_file())
 
 
 if __name__ == "__main__":

@@ -63,11 +63,21 @@ except ImportError as e:  # pragma: no cover
     sys.exit(f"train_models: {e.name} is missing: run `bash scripts/setup.sh --torch` and use .venv-torch/bin/python")
 
 STAGE_ORDER = ["encoders", "waypoints", "fild_waypoints", "planner"]
-# the step-shard recordings of every round: (episodes file, dataset)
-STEP_FILES = [("target/train/episodes/r2r-ce/train.mcap", "r2r-ce-train"),
-              ("target/train/episodes/rxr-ce/train.mcap", "rxr-ce-train"),
+# the step-shard recordings of every round: (episodes file, dataset); {train} is the training
+# split's episodes folder (DATA/episodes, target/train/episodes by default)
+STEP_FILES = [("{train}/r2r-ce/train.mcap", "r2r-ce-train"),
+              ("{train}/rxr-ce/train.mcap", "rxr-ce-train"),
               ("episodes/r2r-ce/train.mcap", "r2r-ce-bundledtrain"),
               ("episodes/r2r-ce/val_seen.mcap", "r2r-ce-val_seen")]
+
+
+def rel(p):
+    """A path as the commands show it: relative to the repository root when inside it."""
+    p = Path(p)
+    try:
+        return str(p.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(p)
 
 
 def stage_targets(stage):
@@ -84,6 +94,7 @@ class Data:
     def __init__(self, a, times, summary):
         self.a, self.times, self.summary = a, times, summary
         self.vln = a.vln
+        self.episodes = a.data / "episodes"  # the training split (vln synth's --out)
 
     def check_vln(self):
         if not Path(self.vln).is_file():
@@ -106,7 +117,7 @@ class Data:
                 p.unlink()
             if stale:
                 print(f"train_models: data {name}: removed {len(stale)} shards of an unfinished run", flush=True)
-        cmd = [str(self.vln), *map(str, args)]
+        cmd = [str(self.vln), *(rel(x) if isinstance(x, Path) else str(x) for x in args)]
         line = " ".join(shlex.quote(c) for c in cmd)
         print(f"train_models: data {name}: {line}", flush=True)
         t0 = time.time()
@@ -122,20 +133,20 @@ class Data:
         self.summary.append((f"data {name}", secs, ""))
 
     def synth(self):
-        ep = ROOT / "target/train/episodes"
+        ep = self.episodes
         self.run("synth", ["synth", "--plan", "configs/synth_train.toml", "--out", ep], skip_if=ep / "r2r-ce/train.mcap")
 
     def views(self):
         out = self.a.data / "views"
         self.run("views.train", ["train-data", "views", "--plan", "configs/synth_train.toml", "--scenes",
-                                 "target/train/episodes/scenes", "--per-scene", 16, "--prefix", "train", "--out", out], out, "train")
+                                 self.episodes / "scenes", "--per-scene", 16, "--prefix", "train", "--out", out], out, "train")
         self.run("views.bundled", ["train-data", "views", "--plan", "configs/synth.toml", "--scenes", "episodes/scenes",
                                    "--splits", "r2r-ce/train", "--per-scene", 16, "--prefix", "bundled", "--out", out], out, "bundled")
 
     def waypoints(self):
         out, models = self.a.data / "waypoints", self.a.out / "shared"
         self.run("waypoints.train", ["train-data", "waypoints", "--plan", "configs/synth_train.toml", "--scenes",
-                                     "target/train/episodes/scenes", "--models", models, "--per-scene", 100, "--prefix",
+                                     self.episodes / "scenes", "--models", models, "--per-scene", 100, "--prefix",
                                      "train", "--out", out], out, "train")
         self.run("waypoints.bundled", ["train-data", "waypoints", "--plan", "configs/synth.toml", "--scenes",
                                        "episodes/scenes", "--splits", "r2r-ce/train", "--models", models, "--per-scene", 100,
@@ -145,6 +156,7 @@ class Data:
         out, models = self.a.data / "steps", self.a.out / "etpnav"
         for episodes, dataset in STEP_FILES:
             prefix = f"{dataset}-{rnd}"
+            episodes = Path(episodes.format(train=self.episodes)) if "{train}" in episodes else episodes
             args = ["train-data", "steps", "--episodes", episodes, "--models", models]
             args += ["--policy", "oracle", "--waypoint-features"] if rnd == 0 else ["--policy", "dagger", "--beta", self.a.beta]
             self.run(f"steps.{prefix}", args + ["--prefix", prefix, "--out", out], out, prefix)
