@@ -166,7 +166,8 @@ class Data:
 # Export, checks
 # -------------------------------------------------------------------------------------------
 def export(a, targets, ckpt=None):
-    cmd = [sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(ckpt or a.ckpt), "--out", str(a.out)]
+    # paths relative to the repository (the exporter runs there): they end up in the files' metadata
+    cmd = [sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", rel(ckpt or a.ckpt), "--out", rel(a.out)]
     if targets is not None:
         cmd += ["--only", *targets]
     print("train_models: " + " ".join(shlex.quote(c) for c in cmd), flush=True)
