@@ -1,7 +1,10 @@
 """The training stages of docs/training.md: `encoders` (views shards), `waypoints` (waypoint
-shards), `planner` (step shards). Every stage is seeded, logs every loss to
-<logs>/<stage>.jsonl, plots <plots>/<stage>.png, writes <ckpt>/<stem>.pt (the chosen checkpoint)
-and <ckpt>/last/<stem>.pt (the last one), and records wall times in <logs>/times.json.
+shards: waypoint_predictor), `fild_waypoints` (the round-0 step shards' waypoint features:
+FILD-Nav's two predictors), `planner` (step shards: every planner set of
+models.PLANNER_SETS, end to end, in lockstep). Every stage is seeded, logs every loss to
+<logs>/<stage>.jsonl, plots <plots>/<stage>.png, writes <ckpt>/<set>/<stem>.pt (the chosen
+checkpoint) and <ckpt>/last/<set>/<stem>.pt (the last one), and records wall times in
+<logs>/times.json.
 """
 import json
 import math
@@ -19,10 +22,13 @@ from . import models as M
 from .logs import Log, Timer, Times, plot
 
 # Optimiser steps per module (the budget); train_models.py --budget NAME=STEPS overrides.
-# Sized for the 2-core build machine with one torch thread (measured per step on fake shards
-# of the real sizes while other jobs ran: encoders ~0.5 s each per 48 views, waypoint predictors
-# ~0.05 s per 64 panoramas, planner paths ~0.4 / 0.3 / 1.2 s (ETPNav / FILD / the four MV-Topo
-# fusions) per 48 planning steps): about 1.3 h encoders, 0.3 h waypoints, 1.6 h planners.
+# `waypoints` is each waypoint predictor's budget (the FILD-Nav pair shares its batches),
+# `planner` every planner set's, per DAgger round. Measured per step on the 2-core machine
+# with one torch thread at the default widths, on fake shards of the real sizes (48 views, 64
+# panoramas, ~48 planning steps with up to 35 entries): encoders 0.22 / 0.31 / 0.21 / 0.20 s
+# (clip pair / dinov2 / semantic / depth), 1.4 s for all four with batch preparation; waypoint
+# predictor 0.033 s, the FILD-Nav pair 0.12 s; planner 0.19 s per set, 1.15 s for the six: about
+# 55 min encoders, 5 min waypoints, 12 min fild_waypoints, 65 min per planner round.
 BUDGETS = {
     "clip": 2500, "dinov2": 2000, "semantic_encoder": 2000, "depth_encoder": 2000, "landmark_scorer": 1500,
     "landmark_panoramas": 2000, "waypoints": 4000, "planner": 3000,
@@ -806,9 +812,9 @@ MVTOPO_SEM = {"mvtopo_fusion": "view_sem_max", "mvtopo_fusion_late_avg": "view_s
 
 
 def mvtopo_nodes(fusion, stem, pano, b):
-    """MV-Topo's node features: the fusion per view (pooled maps stand for the 14 x 14 maps:
-    exact for late fusion and for the depth term, an approximation for early fusion), the 12
-    view tokens through the MV-Topo panorama encoder, the view composition."""
+    """MV-Topo's node features: the fusion per view (the pooled maps as 1 x 1 maps stand for the
+    14 x 14 ones: exact for every variant, each pools first), the 12 view tokens through the
+    MV-Topo panorama encoder, the view composition."""
     S, N = b["S"], b["N"]
     rgb = b["view_rgb"].reshape(S * 12, 512)
     depth = b["view_depth"].reshape(S * 12, 128, 1, 1)
