@@ -28,7 +28,7 @@ from .logs import Log, Timer, Times, plot
 # panoramas, ~48 planning steps with up to 35 entries): encoders 0.22 / 0.31 / 0.21 / 0.20 s
 # (clip pair / dinov2 / semantic / depth), 1.4 s for all four with batch preparation; waypoint
 # predictor 0.033 s, the FILD-Nav pair 0.12 s; planner 0.19 s per set, 1.15 s for the six: about
-# 55 min encoders, 5 min waypoints, 12 min fild_waypoints, 65 min per planner round.
+# 60 min encoders, 5 min waypoints, 12 min fild_waypoints, 65 min per planner round.
 BUDGETS = {
     "clip": 2500, "dinov2": 2000, "semantic_encoder": 2000, "depth_encoder": 2000, "landmark_scorer": 1500,
     "landmark_panoramas": 2000, "waypoints": 4000, "planner": 3000,
