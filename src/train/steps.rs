@@ -297,7 +297,8 @@ fn build(opts: &StepsOptions) -> Result<(Arc<Pipeline>, Recorders, BuildContext)
     let clip = md.encoder("clip_image", "clip_image", ViewInput::ClipRgb)?;
     let landmarks = Arc::new(LandmarkScorer::new(clip.clone(), clip_text, Arc::new(clip_tok), md.load("landmark_scorer", "landmark_scorer")?, LandmarkParams::default(), pipeline.timings.clone()));
     let tok = |file: &str, max: usize| TextTokenizer::for_model(&md.path(file), "text_encoder", max).map(Arc::new).map_err(model_err);
-    let text_rxr = if md.path("text_encoder_rxr").is_file() { Some(tok("text_encoder_rxr", crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
+    // Token ids need only the tokenizer: before round 0 no RxR text encoder exists yet.
+    let text_rxr = if crate::models::tokenize::tokenizer_path_for(&md.path("text_encoder_rxr")).is_some() { Some(tok("text_encoder_rxr", crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
     let rec = Recorders {
         clip,
         depth: md.encoder("depth_encoder", "depth_encoder", ViewInput::Depth)?,
@@ -324,6 +325,7 @@ fn run_episode(pipeline: &Arc<Pipeline>, rec: &Recorders, capture: &SceneCapture
     let rxr = env.profile().name.starts_with("rxr");
     let tok = match (&rec.text_rxr, rxr) {
         (Some(t), true) => t,
+        (None, true) => return Err(wrap(err("RxR-CE episodes need text_encoder_rxr.tokenizer.json in the model folder"))),
         _ => &rec.text_r2r,
     };
     let instr = tok.encode(&ep.instruction.instruction_text).map_err(|e| wrap(model_err(e)))?.into_iter().map(|i| i as i32).collect();
