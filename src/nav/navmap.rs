@@ -77,6 +77,11 @@ impl NavMap {
     /// Is the straight segment between two points navigable throughout? Sampled at a quarter
     /// cell, which cannot skip a blocked cell.
     pub fn segment_free(&self, a: [f64; 2], b: [f64; 2]) -> bool {
+        // Both ends inside the grid bound the sample count by the grid's diagonal (a point from
+        // a crafted predictions file can be 1e300 m away).
+        if !self.is_navigable_xz(a[0], a[1]) || !self.is_navigable_xz(b[0], b[1]) {
+            return false;
+        }
         let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
         let n = ((len / (self.resolution * 0.25)).ceil() as usize).max(1);
         (0..=n).all(|i| {
@@ -88,12 +93,20 @@ impl NavMap {
     /// Nearest navigable cell centre to (x, z) within `max_dist` metres (for snapping a point
     /// that lies on a cell edge or just outside the free space).
     pub fn nearest_free(&self, x: f64, z: f64, max_dist: f64) -> Option<[f64; 2]> {
-        let reach = (max_dist / self.resolution).ceil() as i64;
-        let c0 = ((x - self.origin[0]) / self.resolution).floor() as i64;
-        let r0 = ((z - self.origin[1]) / self.resolution).floor() as i64;
+        if !(x.is_finite() && z.is_finite() && max_dist >= 0.0) || self.width == 0 || self.height == 0 {
+            return None;
+        }
+        // The search window, clamped to the grid in f64 first: far-away or huge inputs would
+        // overflow the integer cell arithmetic.
+        let reach = (max_dist / self.resolution).ceil();
+        let c0 = ((x - self.origin[0]) / self.resolution).floor();
+        let r0 = ((z - self.origin[1]) / self.resolution).floor();
+        let clamp = |v: f64, n: usize| v.clamp(-1.0, n as f64) as i64;
+        let (c_lo, c_hi) = (clamp(c0 - reach, self.width), clamp(c0 + reach, self.width));
+        let (r_lo, r_hi) = (clamp(r0 - reach, self.height), clamp(r0 + reach, self.height));
         let mut best: Option<([f64; 2], f64)> = None;
-        for r in (r0 - reach)..=(r0 + reach) {
-            for c in (c0 - reach)..=(c0 + reach) {
+        for r in r_lo..=r_hi {
+            for c in c_lo..=c_hi {
                 if c < 0 || r < 0 || !self.is_free_cell(c as usize, r as usize) {
                     continue;
                 }
@@ -105,5 +118,31 @@ impl NavMap {
             }
         }
         best.map(|(p, _)| p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn open_room() -> NavMap {
+        let mut m = NavMap::new_blocked(0, 0.0, [0.0, 0.0], 0.1, 20, 10, 0.1);
+        m.cells.iter_mut().for_each(|c| *c = 1);
+        m
+    }
+
+    #[test]
+    fn far_and_non_finite_points_are_answered_not_overflowed() {
+        // Found by the fuzz test: a predictions file position of ~1e300 m overflowed the cell
+        // arithmetic (a panic in debug builds).
+        let m = open_room();
+        assert_eq!(m.nearest_free(1e300, 0.5, 0.5), None);
+        assert_eq!(m.nearest_free(f64::NAN, 0.5, 0.5), None);
+        assert!(!m.segment_free([0.5, 0.5], [1e300, 0.5]));
+        assert!(!m.segment_free([0.5, 0.5], [f64::INFINITY, 0.5]));
+        assert!(m.segment_free([0.05, 0.05], [1.95, 0.95]));
+        // A point just outside the grid snaps to the nearest cell centre inside it.
+        let p = m.nearest_free(-0.02, 0.52, 0.2).unwrap();
+        assert!((p[0] - 0.05).abs() < 1e-12 && (p[1] - 0.55).abs() < 1e-12, "{p:?}");
     }
 }
