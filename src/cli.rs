@@ -36,6 +36,11 @@ pub enum Command {
     /// Score a config's waypoint predictor at lattice positions along the ground-truth paths
     /// (|Delta|, %Open, d_C, d_H as in FILD-Nav Table 3).
     Waypoints(WaypointsArgs),
+    /// List the registered agents and their options.
+    Agents {
+        /// Only this agent.
+        name: Option<String>,
+    },
     /// Record training data for the trained model set (docs/training.md).
     #[command(subcommand, name = "train-data")]
     TrainData(TrainDataCommand),

@@ -1,10 +1,22 @@
 //! Agents: what acts in the replay environment. Each pipeline is an `AgentFactory` built once
-//! per run from the config, making one `Agent` per episode.
+//! per run from the config (through the [`registry`]), making one `Agent` per episode.
+//!
+//! The parts pipelines share live beside them, not inside one of them: `perception` (views,
+//! encoders, model folders), `control` (low-level controllers), `episode` (per-episode state)
+//! and `options`; maps are in `crate::maps`.
 
-pub mod fild;
+pub mod control;
+pub mod episode;
 pub mod etpnav;
+pub mod fild;
 pub mod mvtopo;
+pub mod options;
+pub mod perception;
 pub mod reference;
+pub mod registry;
+
+pub use episode::EpisodeState;
+pub use registry::{AgentSpec, OptionSpec};
 
 use crate::env::ReplayEnv;
 use crate::format::episodes::Episode;
@@ -20,12 +32,14 @@ pub struct EpisodeContext<'a> {
 
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
-    #[error("unknown agent `{0}` (known: oracle, random, forward)")]
-    Unknown(String),
+    #[error("unknown agent `{name}` (registered: {known}; `vln agents` lists them with their options)")]
+    Unknown { name: String, known: String },
     #[error("agent option `{key}`: {reason}")]
     Option { key: String, reason: String },
     #[error(transparent)]
     Format(#[from] crate::format::FormatError),
+    #[error(transparent)]
+    Model(#[from] crate::models::ModelError),
     #[error("{0}")]
     Failed(String),
 }
@@ -97,16 +111,5 @@ impl ModelLog {
 
 /// Build the agent a config names. `options` is the config's `[agent]` table minus `name`.
 pub fn build(name: &str, options: &toml::Table, ctx: &BuildContext) -> Result<Box<dyn AgentFactory>, AgentError> {
-    match name {
-        "oracle" => Ok(Box::new(reference::OracleFactory::from_options(options)?)),
-        "random" => Ok(Box::new(reference::RandomFactory::from_options(options)?)),
-        "forward" => {
-            reference::no_options("forward", options)?;
-            Ok(Box::new(reference::ForwardFactory))
-        }
-        "etpnav" => Ok(Box::new(etpnav::EtpnavFactory::from_options(options, ctx)?)),
-        "mv-topo" => Ok(Box::new(mvtopo::MvTopoFactory::from_options(options, ctx)?)),
-        "fild-nav" => Ok(Box::new(fild::FildFactory::from_options(options, ctx)?)),
-        other => Err(AgentError::Unknown(other.to_string())),
-    }
+    registry::build(name, options, ctx)
 }

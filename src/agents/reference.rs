@@ -1,28 +1,43 @@
 //! Reference agents that need no model, so the harness can be checked on its own:
 //! `oracle` (greedy geodesic follower), `random` (VLN-CE's random baseline) and `forward`.
 
+use super::control::geodesic::step_toward;
 use super::{Agent, AgentError, AgentFactory, EpisodeContext};
-use crate::env::motion::try_step;
 use crate::env::{Action, ReplayEnv};
-use crate::geometry::heading_direction;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-pub(crate) fn no_options(agent: &str, options: &toml::Table) -> Result<(), AgentError> {
-    match options.keys().next() {
-        Some(k) => Err(AgentError::Option { key: k.clone(), reason: format!("agent `{agent}` has no such option") }),
-        None => Ok(()),
-    }
-}
+use super::options::Options;
+use super::registry::{AgentSpec, OptionSpec};
 
-fn float_option(options: &toml::Table, key: &str, default: f64) -> Result<f64, AgentError> {
-    match options.get(key) {
-        None => Ok(default),
-        Some(toml::Value::Float(f)) => Ok(*f),
-        Some(toml::Value::Integer(i)) => Ok(*i as f64),
-        Some(v) => Err(AgentError::Option { key: key.into(), reason: format!("expected a number, got {v}") }),
-    }
-}
+pub const ORACLE: AgentSpec = AgentSpec {
+    name: "oracle",
+    about: "greedy geodesic follower to the goal (habitat's shortest-path follower); checks the harness",
+    options: &[&[OptionSpec { key: "stop_distance", default: "0.25", about: "STOP within this geodesic distance of the goal, metres, in (0, 3)" }]],
+    contracts: &[],
+    build: |o, _| Ok(Box::new(OracleFactory::from_options(o)?)),
+};
+
+pub const RANDOM: AgentSpec = AgentSpec {
+    name: "random",
+    about: "VLN-CE's random baseline: one action per step with fixed probabilities",
+    options: &[&[
+        OptionSpec { key: "forward", default: "0.68", about: "probability of MOVE_FORWARD" },
+        OptionSpec { key: "turn_left", default: "0.15", about: "probability of TURN_LEFT" },
+        OptionSpec { key: "turn_right", default: "0.15", about: "probability of TURN_RIGHT" },
+        OptionSpec { key: "stop", default: "0.02", about: "probability of STOP" },
+    ]],
+    contracts: &[],
+    build: |o, _| Ok(Box::new(RandomFactory::from_options(o)?)),
+};
+
+pub const FORWARD: AgentSpec = AgentSpec {
+    name: "forward",
+    about: "MOVE_FORWARD until a step collides, then STOP",
+    options: &[],
+    contracts: &[],
+    build: |_, _| Ok(Box::new(ForwardFactory)),
+};
 
 /// Follows the geodesic shortest path with low-level actions: before each forward step it
 /// picks, among the headings its turns can reach, the one whose step gets geodesically closest
@@ -33,12 +48,7 @@ pub struct OracleFactory {
 
 impl OracleFactory {
     pub fn from_options(options: &toml::Table) -> Result<Self, AgentError> {
-        for k in options.keys() {
-            if k != "stop_distance" {
-                return Err(AgentError::Option { key: k.clone(), reason: "agent `oracle` takes only `stop_distance`".into() });
-            }
-        }
-        let stop_distance = float_option(options, "stop_distance", 0.25)?;
+        let stop_distance = Options::new(options).f64("stop_distance", 0.25)?;
         if !(stop_distance > 0.0 && stop_distance < 3.0) {
             return Err(AgentError::Option { key: "stop_distance".into(), reason: "must be in (0, 3) metres".into() });
         }
@@ -61,47 +71,11 @@ struct Oracle {
 
 impl Agent for Oracle {
     fn run(&mut self, env: &mut ReplayEnv, ctx: &EpisodeContext) -> Result<serde_json::Value, AgentError> {
-        let field = ctx.goal_field;
-        let profile = env.profile().clone();
-        let turn = profile.turn_angle();
-        let n_headings = (std::f64::consts::TAU / turn).round() as i64;
         while !env.is_done() {
-            let pose = env.pose();
-            let here = field.distance(pose.position);
-            if here <= self.stop_distance {
+            if ctx.goal_field.distance(env.pose().position) <= self.stop_distance || !step_toward(env, ctx.goal_field) {
+                // At the goal, or nowhere closer: as near as the action space gets.
                 env.step(Action::Stop);
                 break;
-            }
-            // Best heading k turns away (k > 0 left), judged by one simulated forward step.
-            let mut best: Option<(i64, f64)> = None;
-            for i in 0..n_headings {
-                let k = if i <= n_headings / 2 { i } else { i - n_headings };
-                let h = pose.heading + k as f64 * turn;
-                let f = heading_direction(h);
-                let p = pose.position;
-                let to = [p[0] + f[0] * profile.forward_step, p[2] + f[2] * profile.forward_step];
-                let (end, _) = try_step(env.map(), [p[0], p[2]], to, profile.allow_sliding);
-                let d = field.distance([end[0], p[1], end[1]]);
-                let progress = here - d;
-                let better = match best {
-                    None => true,
-                    Some((bk, bp)) => progress > bp + 1e-9 || ((progress - bp).abs() <= 1e-9 && k.abs() < bk.abs()),
-                };
-                if better {
-                    best = Some((k, progress));
-                }
-            }
-            match best {
-                Some((k, progress)) if progress > 1e-3 => {
-                    for _ in 0..k.abs() {
-                        env.step(if k > 0 { Action::TurnLeft } else { Action::TurnRight });
-                    }
-                    env.step(Action::MoveForward);
-                }
-                // Nowhere closer: this is as near as the action space gets.
-                _ => {
-                    env.step(Action::Stop);
-                }
             }
         }
         Ok(serde_json::Value::Null)
@@ -115,17 +89,8 @@ pub struct RandomFactory {
 
 impl RandomFactory {
     pub fn from_options(options: &toml::Table) -> Result<Self, AgentError> {
-        for k in options.keys() {
-            if !["forward", "turn_left", "turn_right", "stop"].contains(&k.as_str()) {
-                return Err(AgentError::Option { key: k.clone(), reason: "agent `random` takes forward, turn_left, turn_right, stop".into() });
-            }
-        }
-        let probs = [
-            float_option(options, "forward", 0.68)?,
-            float_option(options, "turn_left", 0.15)?,
-            float_option(options, "turn_right", 0.15)?,
-            float_option(options, "stop", 0.02)?,
-        ];
+        let o = Options::new(options);
+        let probs = [o.f64("forward", 0.68)?, o.f64("turn_left", 0.15)?, o.f64("turn_right", 0.15)?, o.f64("stop", 0.02)?];
         let sum: f64 = probs.iter().sum();
         if probs.iter().any(|p| *p < 0.0) || (sum - 1.0).abs() > 1e-6 {
             return Err(AgentError::Option { key: "forward/turn_left/turn_right/stop".into(), reason: format!("probabilities must be non-negative and sum to 1 (they sum to {sum})") });

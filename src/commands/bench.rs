@@ -87,7 +87,7 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
             if let Some(t) = threads {
                 opts.threads = t;
             }
-            let rows = vln::models::check::bench_encoders(&models, &opts, &batches, iters)?;
+            let rows = vln::models::check::bench_encoders(&models, &opts, &vln::agents::registry::contracts(), &batches, iters)?;
             outln!("| model | batch | intra-op threads | ms/call | ms/view |\n|---|---:|---:|---:|---:|");
             for r in rows {
                 outln!("| {} | {} | {} | {:.2} | {:.2} |", r.model, r.batch, r.threads, r.ms_per_call, r.ms_per_view);

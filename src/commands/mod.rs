@@ -104,6 +104,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Waypoints(args) => waypoints::waypoints(args),
         Command::Schemas(args) => schemas(args),
         Command::TrainData(cmd) => train_data::train_data(cmd),
+        Command::Agents { name } => agents(name.as_deref()),
     }
 }
 
@@ -113,6 +114,28 @@ pub fn init_threads(threads: Option<usize>) -> anyhow::Result<usize> {
     // A second call (tests in one process) keeps the first pool; that only affects speed.
     let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     Ok(n)
+}
+
+/// `vln agents`: each registered agent, what it is, and its options with their defaults.
+fn agents(only: Option<&str>) -> anyhow::Result<ExitStatus> {
+    use vln::agents::registry::{find, AGENTS};
+    let list: Vec<_> = match only {
+        Some(n) => vec![find(n).ok_or_else(|| UsageError(format!("unknown agent `{n}` (registered: {})", vln::agents::registry::names().join(", "))))?],
+        None => AGENTS.to_vec(),
+    };
+    for a in list {
+        outln!("{}: {}", a.name, a.about);
+        for (i, group) in a.options.iter().enumerate() {
+            if i > 0 {
+                outln!("  (the backbone's options)");
+            }
+            for o in group.iter() {
+                outln!("  {:<22} default {:<22} {}", o.key, o.default, o.about);
+            }
+        }
+        outln!();
+    }
+    Ok(ExitStatus::Success)
 }
 
 /// `vln schemas`: write (or check) the JSON schemas of the results files.

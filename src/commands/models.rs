@@ -41,7 +41,8 @@ fn check(dir: PathBuf, agent: Option<String>, config: Option<PathBuf>, ort_libra
         .filter(|p| p.extension().is_some_and(|x| x == "onnx"))
         .collect();
     files.sort();
-    let reports: Vec<ModelReport> = files.iter().map(|p| check_model(&rt, p, 0.2)).collect();
+    let known = vln::agents::registry::contracts();
+    let reports: Vec<ModelReport> = files.iter().map(|p| check_model(&rt, p, &known, 0.2)).collect();
     if !reports.is_empty() {
         out!("{}", render_table(&reports));
     }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::contract::{Bindings, DType, Dim};
+use super::contract::{Bindings, Contract, DType, Dim};
 use super::error::{ModelError, Result};
 use super::model::Model;
 use super::runtime::{Runtime, RuntimeOptions};
@@ -101,7 +101,8 @@ fn as_refs(v: &[(String, Tensor)]) -> Vec<(&str, &Tensor)> {
 }
 
 /// Load, check, run and time one model.
-pub fn check_model(rt: &Runtime, path: &Path, min_secs: f64) -> ModelReport {
+/// `known`: the contracts a file may declare (`agents::registry::contracts()`).
+pub fn check_model(rt: &Runtime, path: &Path, known: &[&'static Contract], min_secs: f64) -> ModelReport {
     let mut r = ModelReport {
         file: path.into(),
         contract: String::new(),
@@ -114,7 +115,7 @@ pub fn check_model(rt: &Runtime, path: &Path, min_secs: f64) -> ModelReport {
         error: None,
     };
     let res = (|| -> Result<()> {
-        let m = Model::load(rt, path, None)?;
+        let m = Model::load_declared(rt, path, known)?;
         r.contract = m.contract.name.into();
         r.variant = m.meta("vln.variant").unwrap_or("").into();
         r.size = m.meta("vln.size").unwrap_or("").into();
@@ -164,7 +165,7 @@ pub fn check_text_call(m: &Model) -> Result<()> {
 
 /// Check every `*.onnx` in `dir` (sorted). A model that fails is reported with its error; the
 /// call itself fails only when the folder or ONNX Runtime cannot be used at all.
-pub fn check_dir(dir: &Path, opts: &RuntimeOptions) -> Result<Vec<ModelReport>> {
+pub fn check_dir(dir: &Path, opts: &RuntimeOptions, known: &[&'static Contract]) -> Result<Vec<ModelReport>> {
     let rt = Runtime::new(RuntimeOptions { workers: 1, ..opts.clone() })?;
     let rd = std::fs::read_dir(dir).map_err(|e| ModelError::Io { path: dir.into(), source: e })?;
     let mut files: Vec<PathBuf> = rd
@@ -173,7 +174,7 @@ pub fn check_dir(dir: &Path, opts: &RuntimeOptions) -> Result<Vec<ModelReport>> 
         .filter(|p| p.extension().is_some_and(|x| x == "onnx"))
         .collect();
     files.sort();
-    Ok(files.iter().map(|p| check_model(&rt, p, 0.2)).collect())
+    Ok(files.iter().map(|p| check_model(&rt, p, known, 0.2)).collect())
 }
 
 fn shapes(v: &[(String, Vec<usize>)]) -> String {
@@ -223,11 +224,11 @@ pub struct BenchRow {
 
 /// Milliseconds per view of image/depth encoders at the given batch sizes: `iters` timed calls
 /// after one warm-up, one session with `opts.threads` intra-op threads.
-pub fn bench_encoders(models: &[PathBuf], opts: &RuntimeOptions, batches: &[usize], iters: usize) -> Result<Vec<BenchRow>> {
+pub fn bench_encoders(models: &[PathBuf], opts: &RuntimeOptions, known: &[&'static Contract], batches: &[usize], iters: usize) -> Result<Vec<BenchRow>> {
     let rt = Runtime::new(RuntimeOptions { workers: 1, ..opts.clone() })?;
     let mut rows = Vec::new();
     for p in models {
-        let m = Model::load(&rt, p, None)?;
+        let m = Model::load_declared(&rt, p, known)?;
         for &b in batches {
             let sizes = [("N", b), ("B", b)];
             let inputs = dummy_inputs(&m, &sizes, 11)?;

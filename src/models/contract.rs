@@ -1,5 +1,6 @@
-//! Module contracts: the names, dtypes and shapes of every ONNX module's inputs and outputs, and
-//! the preprocessing each expects (docs/models.md is the prose version of this table).
+//! Module contracts: the names, dtypes and shapes of an ONNX module's inputs and outputs, and
+//! the preprocessing it expects, with the checks of a model against one (docs/models.md is the
+//! prose version of every contract).
 //!
 //! Symbolic axes (N, B, L, T, K) must be dynamic in the model; within one call every occurrence
 //! of a symbol must have the same size.
@@ -41,166 +42,30 @@ pub struct TensorSpec {
     pub optional: bool,
 }
 
+/// A module's contract. Each module that uses a contract declares it (the encoders in
+/// `agents::perception`, each pipeline its own); `agents::registry` finds them by name.
 #[derive(Debug, Clone, Copy)]
 pub struct Contract {
     pub name: &'static str,
     pub inputs: &'static [TensorSpec],
     pub outputs: &'static [TensorSpec],
     pub preprocessing: &'static str,
+    /// `logits` may hold -inf, and only where a node is padding (`gmap_masks` 0) or visited
+    /// (`gmap_visited_masks` 1), as ETPNav's `masked_fill` makes them; every other output of
+    /// every contract must be finite.
+    pub masked_logits: bool,
 }
 
-use Dim::{Fixed as F, Sym as S};
+impl TensorSpec {
+    /// A tensor every model of the contract has.
+    pub const fn required(name: &'static str, dtype: DType, dims: &'static [Dim]) -> TensorSpec {
+        TensorSpec { name, dtype, dims, optional: false }
+    }
 
-const fn t(name: &'static str, dtype: DType, dims: &'static [Dim]) -> TensorSpec {
-    TensorSpec { name, dtype, dims, optional: false }
-}
-const fn opt(name: &'static str, dtype: DType, dims: &'static [Dim]) -> TensorSpec {
-    TensorSpec { name, dtype, dims, optional: true }
-}
-const F32: DType = DType::F32;
-const I64: DType = DType::I64;
-
-const PLANNER_INPUTS: [TensorSpec; 8] = [
-    t("txt_embeds", F32, &[S("B"), S("T"), F(768)]),
-    t("txt_masks", I64, &[S("B"), S("T")]),
-    t("gmap_step_ids", I64, &[S("B"), S("N")]),
-    t("gmap_img_embeds", F32, &[S("B"), S("N"), F(768)]),
-    t("gmap_pos_fts", F32, &[S("B"), S("N"), F(7)]),
-    t("gmap_masks", I64, &[S("B"), S("N")]),
-    t("gmap_visited_masks", I64, &[S("B"), S("N")]),
-    t("gmap_pair_dists", F32, &[S("B"), S("N"), S("N")]),
-];
-const FILD_PLANNER_INPUTS: [TensorSpec; 9] = [
-    PLANNER_INPUTS[0],
-    PLANNER_INPUTS[1],
-    PLANNER_INPUTS[2],
-    PLANNER_INPUTS[3],
-    PLANNER_INPUTS[4],
-    PLANNER_INPUTS[5],
-    PLANNER_INPUTS[6],
-    PLANNER_INPUTS[7],
-    t("gmap_landmark_fts", F32, &[S("B"), S("N"), F(512)]),
-];
-const LOGITS_BN: [TensorSpec; 1] = [t("logits", F32, &[S("B"), S("N")])];
-const WAYPOINT_LOGITS: [TensorSpec; 1] = [t("logits", F32, &[S("B"), F(120), F(12)])];
-const PANO_OUT: [TensorSpec; 1] = [t("pano_embeds", F32, &[S("B"), S("L"), F(768)])];
-
-pub const CONTRACTS: &[Contract] = &[
-    Contract {
-        name: "clip_image",
-        inputs: &[t("rgb", F32, &[S("N"), F(3), F(224), F(224)])],
-        outputs: &[t("image_features", F32, &[S("N"), F(512)])],
-        preprocessing: "RGB resized (bilinear) to 224x224, /255, CLIP mean/std, NCHW",
-    },
-    Contract {
-        name: "clip_text",
-        inputs: &[t("input_ids", I64, &[S("N"), F(77)])],
-        outputs: &[t("text_features", F32, &[S("N"), F(512)])],
-        preprocessing: "CLIP BPE <|startoftext|> .. <|endoftext|>, padded with 0 to 77",
-    },
-    Contract {
-        name: "depth_encoder",
-        inputs: &[t("depth", F32, &[S("N"), F(256), F(256), F(1)])],
-        outputs: &[t("depth_features", F32, &[S("N"), F(128), F(4), F(4)])],
-        preprocessing: "depth (m) resized (bilinear) to 256x256, clipped to [0,10] m, /10, NHWC",
-    },
-    Contract {
-        name: "text_encoder",
-        inputs: &[t("input_ids", I64, &[S("B"), S("T")]), t("attention_mask", I64, &[S("B"), S("T")])],
-        outputs: &[t("text_embeds", F32, &[S("B"), S("T"), F(768)])],
-        preprocessing: "BERT WordPiece [CLS] .. [SEP] (R2R, T<=80) or XLM-R <s> .. </s> (RxR, T<=200), mask 1/0",
-    },
-    Contract {
-        name: "waypoint_predictor",
-        inputs: &[t("depth_features", F32, &[S("B"), F(12), F(128), F(4), F(4)])],
-        outputs: &WAYPOINT_LOGITS,
-        preprocessing: "12 depth views clockwise from straight ahead; logits row = view*10 + angle bin, 12 distance bins",
-    },
-    Contract {
-        name: "panorama_encoder",
-        inputs: &[
-            t("rgb", F32, &[S("B"), S("L"), F(512)]),
-            t("depth", F32, &[S("B"), S("L"), F(128)]),
-            t("angle", F32, &[S("B"), S("L"), F(4)]),
-            t("nav_types", I64, &[S("B"), S("L")]),
-            t("lengths", I64, &[S("B")]),
-        ],
-        outputs: &PANO_OUT,
-        preprocessing: "CLIP features, depth features average-pooled to 128, (sin,cos heading, sin,cos elevation)",
-    },
-    Contract {
-        name: "planner",
-        inputs: &PLANNER_INPUTS,
-        outputs: &LOGITS_BN,
-        preprocessing: "node 0 is the stop node; pair distances / 30; visited and padding come back -inf",
-    },
-    Contract {
-        name: "semantic_encoder",
-        inputs: &[t("rgb", F32, &[S("N"), F(3), F(224), F(224)])],
-        outputs: &[t("semantic_features", F32, &[S("N"), F(64), F(14), F(14)])],
-        preprocessing: "RGB resized (bilinear) to 224x224, /255, ImageNet mean/std, NCHW",
-    },
-    Contract {
-        name: "mvtopo_fusion",
-        inputs: &[
-            t("rgb", F32, &[S("N"), F(512)]),
-            t("depth", F32, &[S("N"), F(128), F(4), F(4)]),
-            opt("semantic", F32, &[S("N"), F(64), F(14), F(14)]),
-        ],
-        outputs: &[t("visual", F32, &[S("N"), F(768)])],
-        preprocessing: "clip_image, depth_encoder and semantic_encoder outputs of one view (MV-Topo Eq. 1-3)",
-    },
-    Contract {
-        name: "mvtopo_panorama_encoder",
-        inputs: &[
-            t("visual", F32, &[S("B"), S("L"), F(768)]),
-            t("angle", F32, &[S("B"), S("L"), F(4)]),
-            t("nav_types", I64, &[S("B"), S("L")]),
-            t("lengths", I64, &[S("B")]),
-        ],
-        outputs: &PANO_OUT,
-        preprocessing: "mvtopo_fusion outputs per token, angles as panorama_encoder",
-    },
-    Contract {
-        name: "dinov2",
-        inputs: &[t("rgb", F32, &[S("N"), F(3), F(224), F(224)])],
-        outputs: &[t("image_features", F32, &[S("N"), F(768)])],
-        preprocessing: "RGB resized (bilinear) to 224x224, /255, ImageNet mean/std; output = mean of patch tokens",
-    },
-    Contract {
-        name: "landmark_scorer",
-        inputs: &[
-            t("text_features", F32, &[S("B"), F(512)]),
-            t("image_features", F32, &[S("B"), F(512)]),
-            t("landmark_features", F32, &[S("B"), S("K"), F(512)]),
-        ],
-        outputs: &[t("state_features", F32, &[S("B"), F(512)]), t("scores", F32, &[S("B"), S("K")])],
-        preprocessing: "CLIP text features of the instruction, CLIP image features of the view, CLIP text features of the K landmarks",
-    },
-    Contract {
-        name: "fild_waypoint_predictor",
-        inputs: &[
-            t("rgb", F32, &[S("B"), F(12), F(768)]),
-            t("depth_features", F32, &[S("B"), F(12), F(128), F(4), F(4)]),
-            opt("landmark", F32, &[S("B"), F(12), F(512)]),
-        ],
-        outputs: &WAYPOINT_LOGITS,
-        preprocessing: "DINOv2 features, depth features, landmark feature F_U (Eq. 6) per view, order as waypoint_predictor",
-    },
-    Contract {
-        name: "fild_planner",
-        inputs: &FILD_PLANNER_INPUTS,
-        outputs: &LOGITS_BN,
-        preprocessing: "planner inputs plus each node's landmark feature (mean of its views' F_U)",
-    },
-];
-
-pub fn contract(name: &str) -> Option<&'static Contract> {
-    CONTRACTS.iter().find(|c| c.name == name)
-}
-
-pub fn contract_names() -> String {
-    CONTRACTS.iter().map(|c| c.name).collect::<Vec<_>>().join(", ")
+    /// An input an ablation variant may lack.
+    pub const fn optional(name: &'static str, dtype: DType, dims: &'static [Dim]) -> TensorSpec {
+        TensorSpec { name, dtype, dims, optional: true }
+    }
 }
 
 pub fn fmt_dims(dims: &[Dim]) -> String {
@@ -235,12 +100,6 @@ impl Contract {
         self.inputs.iter().find(|s| s.name == name)
     }
 
-    /// Whether `logits` may hold -inf, and only where a node is padding (`gmap_masks` 0) or
-    /// visited (`gmap_visited_masks` 1): the planners mask those as ETPNav's `masked_fill`
-    /// does. Every other output must be finite.
-    pub fn masks_logits(&self) -> bool {
-        matches!(self.name, "planner" | "fild_planner")
-    }
 
     /// Check a model's declared inputs and outputs against the contract.
     pub fn check_declared(&self, model: &Path, inputs: &[DeclaredTensor], outputs: &[DeclaredTensor]) -> Result<()> {

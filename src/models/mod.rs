@@ -17,7 +17,7 @@ pub mod tokenize;
 
 pub use cache::{CacheStats, Feature, FeatureCache, FeatureKey};
 pub use check::{bench_encoders, check_dir, check_model, dummy_inputs, render_table, BenchRow, ModelReport};
-pub use contract::{contract, Contract, DType, Dim, TensorSpec, CONTRACTS};
+pub use contract::{Contract, DType, Dim, TensorSpec};
 pub use error::{ModelError, Result};
 pub use model::Model;
 pub use runtime::{locate_library, Device, Runtime, RuntimeOptions};

@@ -59,9 +59,18 @@ fn declared(outlets: &[ort::value::Outlet]) -> Vec<DeclaredTensor> {
 }
 
 impl Model {
-    /// Load `path` and check it against `contract`, or against the contract its metadata names
-    /// (`vln.contract`), or the one its file stem names.
-    pub fn load(runtime: &Runtime, path: &Path, contract: Option<&'static Contract>) -> Result<Model> {
+    /// Load `path` as `contract` (the module a pipeline asks for), and check it.
+    pub fn load(runtime: &Runtime, path: &Path, contract: &'static Contract) -> Result<Model> {
+        Self::load_checked(runtime, path, Some(contract), &[])
+    }
+
+    /// Load `path` as the contract its metadata (`vln.contract`) or else its file stem names,
+    /// among `known` (what `vln models check` does for a file no pipeline asked for).
+    pub fn load_declared(runtime: &Runtime, path: &Path, known: &[&'static Contract]) -> Result<Model> {
+        Self::load_checked(runtime, path, None, known)
+    }
+
+    fn load_checked(runtime: &Runtime, path: &Path, contract: Option<&'static Contract>, known: &[&'static Contract]) -> Result<Model> {
         if !path.is_file() {
             return Err(ModelError::Io {
                 path: path.into(),
@@ -94,10 +103,10 @@ impl Model {
                     .find(|(k, _)| k == "vln.contract")
                     .map(|(_, v)| v.clone())
                     .unwrap_or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
-                contract::contract(&name).ok_or_else(|| ModelError::UnknownContract {
+                known.iter().copied().find(|c| c.name == name).ok_or_else(|| ModelError::UnknownContract {
                     model: path.into(),
                     name,
-                    known: contract::contract_names(),
+                    known: known.iter().map(|c| c.name).collect::<Vec<_>>().join(", "),
                 })?
             }
         };
@@ -206,7 +215,7 @@ impl Model {
     /// For a planner's `logits`: per (b, n), whether the node is padding or visited (where
     /// -inf is the contract's mask value). None for every other output.
     fn masked_positions(&self, output: &str, inputs: &[(&str, &Tensor)]) -> Option<Vec<bool>> {
-        if !(self.contract.masks_logits() && output == "logits") {
+        if !(self.contract.masked_logits && output == "logits") {
             return None;
         }
         let get = |n: &str| inputs.iter().find(|(k, _)| *k == n).and_then(|(_, t)| t.as_i64());

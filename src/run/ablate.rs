@@ -32,6 +32,8 @@ pub enum AblateError {
     Base(Box<ConfigError>),
     #[error("variant `{variant}`: {message}")]
     Variant { variant: String, message: String },
+    #[error("{}: variant `{variant}`: [agent]: {source}", config.display())]
+    VariantAgent { config: PathBuf, variant: String, #[source] source: crate::agents::AgentError },
     #[error("variant `{variant}`: {source}")]
     Run { variant: String, source: Box<EvalError> },
     #[error(transparent)]
@@ -274,7 +276,8 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
         let cfg = cfg.with_overrides(opts.threads, None, opts.limit).map_err(variant_err)?;
         let mut ctx = agents::BuildContext::new(cfg.threads(), cfg.seed);
         ctx.ort_library = cfg.runtime.library.clone();
-        agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|e| variant_err(format!("agent: {e}")))?;
+        agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx)
+            .map_err(|e| AblateError::VariantAgent { config: source.to_path_buf(), variant: v.name.clone(), source: e })?;
     }
 
     let dir = create_unique(&opts.out.clone().unwrap_or_else(|| ablation.output.dir.clone()), &format!("{}-{}", ablation.name, utc_stamp()))?;

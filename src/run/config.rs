@@ -42,6 +42,9 @@ pub struct EvalConfig {
     pub output: OutputConfig,
     #[serde(default)]
     pub runtime: RuntimeConfig,
+    /// The file it was read from, for error messages (not part of the config or its hash).
+    #[serde(skip)]
+    pub path: PathBuf,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -165,7 +168,8 @@ impl EvalConfig {
     }
 
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let cfg: EvalConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().to_string() })?;
+        let mut cfg: EvalConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().to_string() })?;
+        cfg.path = path.to_path_buf();
         let invalid = |reason: String| ConfigError::Invalid { path: path.to_path_buf(), reason };
         if cfg.episodes.files.is_empty() {
             return Err(invalid("[episodes] files is empty".into()));

@@ -32,6 +32,9 @@ pub enum EvalError {
     Results(#[from] ResultsError),
     #[error(transparent)]
     Folder(#[from] FolderError),
+    /// The `[agent]` table does not build: unknown agent, unknown option, bad value, models.
+    #[error("{}: [agent]: {source}", config.display())]
+    AgentConfig { config: PathBuf, #[source] source: AgentError },
     #[error("agent: {0}")]
     Agent(#[from] AgentError),
     #[error("{}: {reason}", path.display())]
@@ -208,7 +211,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     let threads = cfg.threads();
     let mut ctx = BuildContext::new(threads, cfg.seed);
     ctx.ort_library = cfg.runtime.library.clone();
-    let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx)?;
+    let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|source| EvalError::AgentConfig { config: cfg.path.clone(), source })?;
 
     let mut sets = Vec::new();
     for file in &cfg.episodes.files {

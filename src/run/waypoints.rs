@@ -23,12 +23,12 @@ use super::config::ConfigError;
 use super::eval::{utc_stamp, EvalError};
 use super::folder::create_unique;
 use crate::results;
-use crate::agents::etpnav::observe::Panorama;
+use crate::agents::perception::Panorama;
 use crate::agents::etpnav::stages::{StepCtx, WaypointStage};
 use crate::agents::etpnav::waypoints::{view_cc_of_row, view_cw_of_row, waypoint_at, Waypoint, NUM_ANGLES};
 use crate::agents::etpnav::Pipeline;
-use crate::agents::fild::scoring::{episode_key, LandmarkScorer};
-use crate::agents::{AgentError, BuildContext, EpisodeContext};
+use crate::agents::fild::scoring::LandmarkScorer;
+use crate::agents::{AgentError, BuildContext, EpisodeContext, EpisodeState};
 use crate::env::ReplayEnv;
 use crate::format::capture::SceneCapture;
 use crate::format::episodes::{Episode, EpisodeSet};
@@ -103,11 +103,20 @@ pub struct Predictor {
     pub agent: String,
     pub pipeline: Arc<Pipeline>,
     pub landmarks: Option<Arc<LandmarkScorer>>,
+    /// `waypoints = "oracle"`: the targets themselves instead of the pipeline's stage.
+    pub targets: Option<TargetOracle>,
 }
 
-fn opt_err(key: &str, reason: impl Into<String>) -> AgentError {
-    AgentError::Option { key: key.into(), reason: reason.into() }
+impl Predictor {
+    pub fn stage(&self) -> &dyn WaypointStage {
+        match &self.targets {
+            Some(t) => t,
+            None => &*self.pipeline.waypoints,
+        }
+    }
 }
+
+use crate::agents::options::opt_err;
 
 impl Predictor {
     pub fn build(cfg: &EvalConfig, ctx: &BuildContext) -> Result<Self, AgentError> {
@@ -125,14 +134,7 @@ impl Predictor {
             }
             other => return Err(opt_err("name", format!("`vln waypoints` runs the waypoint stage of etpnav, mv-topo or fild-nav, not `{other}`"))),
         };
-        let pipeline = if oracle {
-            let mut p = Arc::try_unwrap(pipeline).map_err(|_| AgentError::Failed("waypoints: pipeline is shared".into()))?;
-            p.waypoints = Box::new(TargetOracle);
-            Arc::new(p)
-        } else {
-            pipeline
-        };
-        Ok(Predictor { agent, pipeline, landmarks })
+        Ok(Predictor { agent, pipeline, landmarks, targets: oracle.then_some(TargetOracle) })
     }
 }
 
@@ -216,7 +218,12 @@ fn episode_positions(pred: &Predictor, capture: &SceneCapture, dataset: &str, sp
     let ctx = EpisodeContext { episode: ep, goal_field: &field, seed: derive_seed(seed, &format!("{dataset}/{split}/{}", ep.episode_id)) };
     let p = &*pred.pipeline;
     let mut out = Vec::new();
-    let mut key: Option<usize> = None;
+    // one episode's state across its positions (FILD-Nav's landmark tracker walks the path)
+    let mut state = EpisodeState::default();
+    match &pred.landmarks {
+        Some(l) => l.begin(&mut state, ep)?,
+        None => pred.stage().start_episode(&mut state, &ctx)?,
+    }
     // the runner keeps no map: each position is a first planning step
     let empty = crate::maps::topo::TopoMap::new(p.options.loc_threshold);
     let result = (|| {
@@ -225,31 +232,20 @@ fn episode_positions(pred: &Predictor, capture: &SceneCapture, dataset: &str, sp
             placed.start_position = here;
             placed.start_rotation = heading_to_quaternion(heading);
             let mut env = ReplayEnv::reset(capture, &placed, usize::MAX)?;
-            let k = episode_key(&env);
-            if let Some(l) = &pred.landmarks {
-                match key {
-                    None => l.begin(k, ep)?,
-                    Some(prev) => l.move_state(prev, k),
-                }
-            }
-            key = Some(k);
             let mut pano = Panorama::new(&mut env, p.options.heading_bucket_deg)?;
             let wps = {
-                let mut step = StepCtx { env: &mut env, pano: &mut pano, cache: &p.cache, timings: &p.timings, map: &empty };
-                p.waypoints.predict(&mut step, &ctx)?
+                let mut step = StepCtx { env: &mut env, pano: &mut pano, cache: &p.cache, timings: &p.timings, map: &empty, episode: &mut state };
+                pred.stage().predict(&mut step, &ctx)?
             };
             let predicted: Vec<[f64; 2]> = wps.iter().map(|w| [w.position[0], w.position[2]]).collect();
             let pose = env.pose();
             let targets = target_waypoints(capture, &env, pose.position, pose.heading);
             let scores = score_waypoints(&predicted, &targets, [pose.position[0], pose.position[2]], env.map());
-            let landmark = pred.landmarks.as_ref().and_then(|l| l.effective(k));
+            let landmark = pred.landmarks.as_ref().and_then(|l| l.effective(&state));
             out.push(PositionRecord { dataset: dataset.into(), split: split.into(), episode_id: ep.episode_id.clone(), node, position: pose.position, heading: pose.heading, predicted, targets, scores, landmark });
         }
         Ok::<(), EvalError>(())
     })();
-    if let (Some(l), Some(k)) = (&pred.landmarks, key) {
-        l.end(k);
-    }
     result.map(|_| out)
 }
 
@@ -320,7 +316,7 @@ pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathB
     let report = WaypointsReport {
         name: cfg.name.clone(),
         agent: pred.agent.clone(),
-        stage: pred.pipeline.waypoints.name().to_string(),
+        stage: pred.stage().name().to_string(),
         models: pred.pipeline.models_dir.as_ref().map(|p| p.display().to_string()),
         data_sources: sets.iter().map(|(_, s)| s.info.source.clone()).collect(),
         targets: format!("navigation-graph viewpoints visible in a straight free line at {TARGET_MIN}-{TARGET_MAX} m, the farthest per 3-degree sector"),
@@ -369,26 +365,21 @@ pub fn markdown(r: &WaypointsReport) -> String {
 /// walking them would see the views): the landmark trace, one entry per position.
 pub fn landmark_walk(scorer: &LandmarkScorer, pipeline: &Pipeline, capture: &SceneCapture, ep: &Episode, positions: &[(usize, Point3, f64)]) -> Result<Vec<crate::agents::fild::scoring::LandmarkStepTrace>, EvalError> {
     let empty = crate::maps::topo::TopoMap::new(pipeline.options.loc_threshold);
-    let mut key: Option<usize> = None;
+    let mut state = EpisodeState::default();
+    scorer.begin(&mut state, ep)?;
     let result = (|| {
         for &(_, here, heading) in positions {
             let mut placed = ep.clone();
             placed.start_position = here;
             placed.start_rotation = heading_to_quaternion(heading);
             let mut env = ReplayEnv::reset(capture, &placed, usize::MAX)?;
-            let k = episode_key(&env);
-            match key {
-                None => scorer.begin(k, ep)?,
-                Some(prev) => scorer.move_state(prev, k),
-            }
-            key = Some(k);
             let mut pano = Panorama::new(&mut env, pipeline.options.heading_bucket_deg)?;
-            let mut step = StepCtx { env: &mut env, pano: &mut pano, cache: &pipeline.cache, timings: &pipeline.timings, map: &empty };
+            let mut step = StepCtx { env: &mut env, pano: &mut pano, cache: &pipeline.cache, timings: &pipeline.timings, map: &empty, episode: &mut state };
             scorer.step(&mut step, ep)?;
         }
         Ok::<(), EvalError>(())
     })();
-    let trace = key.map(|k| scorer.end(k)).unwrap_or_default();
+    let trace = scorer.end(&mut state);
     result.map(|_| trace)
 }
 

@@ -15,14 +15,14 @@
 
 use super::tensors::Shard;
 use super::views::TrainDataError;
-use crate::agents::etpnav::observe::{model_err, spatial_mean, ViewEncoder, ViewInput};
+use crate::agents::perception::{contracts as enc, model_err, spatial_mean, ModelDir, ViewEncoder, ViewInput};
 use crate::agents::etpnav::planner::{argmax, decide, Decision, EpisodePlanner, OraclePlanner, PlanInput, PlannerStage};
 use crate::agents::etpnav::stages::panorama_tokens;
 use crate::agents::etpnav::waypoints::cw_to_cc;
-use crate::agents::etpnav::{EtpnavAgent, EtpnavFactory, ModelDir, ObservedStep, Pipeline, StepObserver};
+use crate::agents::etpnav::{EtpnavAgent, EtpnavFactory, ObservedStep, Pipeline, StepObserver};
 use crate::agents::fild::landmarks::LandmarkParams;
-use crate::agents::fild::scoring::{episode_key, LandmarkScorer};
-use crate::agents::{AgentError, BuildContext, EpisodeContext};
+use crate::agents::fild::scoring::LandmarkScorer;
+use crate::agents::{AgentError, BuildContext, EpisodeContext, EpisodeState};
 use crate::env::ReplayEnv;
 use crate::format::capture::SceneCapture;
 use crate::format::episodes::{Episode, EpisodeSet};
@@ -125,6 +125,8 @@ struct Recorder<'r> {
     policy: Policy,
     rng: ChaCha8Rng,
     shadow: TopoMap,
+    /// The recorder's own landmark state (its scorer is not the pipeline's).
+    landmark_state: EpisodeState,
     /// Global token index of each step's first token.
     token_base: Vec<usize>,
     out: EpisodeRecord,
@@ -169,7 +171,7 @@ impl StepObserver for Recorder<'_> {
         let rgb = cw_to_cc(&obs.pano.features(env, &r.clip, obs.cache)?);
         let depth = cw_to_cc(&obs.pano.features(env, &r.depth, obs.cache)?);
         let sem = cw_to_cc(&obs.pano.features(env, &r.semantic, obs.cache)?);
-        let lm = r.landmarks.step_on(env, obs.pano, obs.cache, ctx.episode)?;
+        let lm = r.landmarks.step_on(&mut self.landmark_state, env, obs.pano, obs.cache, ctx.episode)?;
         let lm_rows: Vec<Vec<f32>> = (0..VIEWS).map(|i| crate::agents::fild::scoring::view_row(&lm, i)).collect();
         let lm_cc = cw_to_cc(&lm_rows);
         let mut rec = StepRecord { view_rgb: flat(&rgb, RGB)?, ..Default::default() };
@@ -292,21 +294,21 @@ fn build(opts: &StepsOptions) -> Result<(Arc<Pipeline>, Recorders, BuildContext)
     o.insert("oracle_stop_distance".into(), toml::Value::Float(opts.stop_distance));
     let pipeline = EtpnavFactory::from_options(&o, &ctx)?.pipeline;
     let md = ModelDir::open(&opts.models, &ctx)?;
-    let clip_text = md.load("clip_text", "clip_text")?;
+    let clip_text = md.load("clip_text", &enc::CLIP_TEXT)?;
     let clip_tok = TextTokenizer::for_model(&clip_text.path, "clip_text", crate::models::tokenize::CLIP_CONTEXT).map_err(model_err)?;
-    let clip = md.encoder("clip_image", "clip_image", ViewInput::ClipRgb)?;
-    let landmarks = Arc::new(LandmarkScorer::new(clip.clone(), clip_text, Arc::new(clip_tok), md.load("landmark_scorer", "landmark_scorer")?, LandmarkParams::default(), pipeline.timings.clone()));
+    let clip = md.encoder("clip_image", &enc::CLIP_IMAGE, ViewInput::ClipRgb)?;
+    let landmarks = Arc::new(LandmarkScorer::new(clip.clone(), clip_text, Arc::new(clip_tok), md.load("landmark_scorer", &crate::agents::fild::contracts::LANDMARK_SCORER)?, LandmarkParams::default(), pipeline.timings.clone()));
     let tok = |file: &str, max: usize| TextTokenizer::for_model(&md.path(file), "text_encoder", max).map(Arc::new).map_err(model_err);
     // Token ids need only the tokenizer: before round 0 no RxR text encoder exists yet.
     let text_rxr = if crate::models::tokenize::tokenizer_path_for(&md.path("text_encoder_rxr")).is_some() { Some(tok("text_encoder_rxr", crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
     let rec = Recorders {
         clip,
-        depth: md.encoder("depth_encoder", "depth_encoder", ViewInput::Depth)?,
-        semantic: md.encoder("semantic_encoder", "semantic_encoder", ViewInput::ImagenetRgb)?,
+        depth: md.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?,
+        semantic: md.encoder("semantic_encoder", &enc::SEMANTIC_ENCODER, ViewInput::ImagenetRgb)?,
         landmarks,
         text_r2r: tok("text_encoder", crate::models::tokenize::R2R_MAX_TOKENS)?,
         text_rxr,
-        dino: if opts.waypoint_features { Some(md.encoder("dinov2", "dinov2", ViewInput::ImagenetRgb)?) } else { None },
+        dino: if opts.waypoint_features { Some(md.encoder("dinov2", &enc::DINOV2, ViewInput::ImagenetRgb)?) } else { None },
     };
     Ok((pipeline, rec, ctx))
 }
@@ -330,9 +332,10 @@ fn run_episode(pipeline: &Arc<Pipeline>, rec: &Recorders, capture: &SceneCapture
     };
     let instr = tok.encode(&ep.instruction.instruction_text).map_err(|e| wrap(model_err(e)))?.into_iter().map(|i| i as i32).collect();
     let teacher = OraclePlanner { stop_distance: opts.stop_distance }.start_episode(&env, &ctx).map_err(wrap)?;
-    let lkey = episode_key(&env);
-    rec.landmarks.begin(lkey, ep).map_err(wrap)?;
+    let mut landmark_state = EpisodeState::default();
+    rec.landmarks.begin(&mut landmark_state, ep).map_err(wrap)?;
     let mut recorder = Recorder {
+        landmark_state,
         rec,
         teacher,
         policy: opts.policy,
@@ -341,9 +344,7 @@ fn run_episode(pipeline: &Arc<Pipeline>, rec: &Recorders, capture: &SceneCapture
         token_base: Vec::new(),
         out: EpisodeRecord { instr, steps: Vec::new() },
     };
-    let result = EtpnavAgent { pipeline: pipeline.clone() }.run_observed(&mut env, &ctx, Some(&mut recorder));
-    rec.landmarks.end(lkey);
-    result.map_err(wrap)?;
+    EtpnavAgent { pipeline: pipeline.clone() }.run_observed(&mut env, &ctx, Some(&mut recorder)).map_err(wrap)?;
     Ok(Some(recorder.out))
 }
 

@@ -4,8 +4,7 @@
 
 use super::tensors::Shard;
 use super::views::{plan_captures, waypoint_grid, TrainDataError};
-use crate::agents::etpnav::observe::{Panorama, ViewInput};
-use crate::agents::etpnav::ModelDir;
+use crate::agents::perception::{contracts as enc, ModelDir, Panorama, ViewInput};
 use crate::agents::BuildContext;
 use crate::env::ReplayEnv;
 use crate::format::capture::SceneCapture;
@@ -63,8 +62,8 @@ pub fn write_waypoints(plan_path: &Path, scenes_dir: &Path, out: &Path, opts: &W
     let ctx = BuildContext::new(opts.threads, opts.seed);
     let agent_err = |e: crate::agents::AgentError| TrainDataError::Plan { path: opts.models.clone(), reason: e.to_string() };
     let md = ModelDir::open(&opts.models, &ctx).map_err(agent_err)?;
-    let depth = md.encoder("depth_encoder", "depth_encoder", ViewInput::Depth).map_err(agent_err)?;
-    let dino = md.encoder("dinov2", "dinov2", ViewInput::ImagenetRgb).map_err(agent_err)?;
+    let depth = md.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth).map_err(agent_err)?;
+    let dino = md.encoder("dinov2", &enc::DINOV2, ViewInput::ImagenetRgb).map_err(agent_err)?;
     // Every view is new: caching would only hold memory.
     let cache = FeatureCache::new(false);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads.max(1)).build().map_err(|e| TrainDataError::Plan { path: out.to_path_buf(), reason: e.to_string() })?;

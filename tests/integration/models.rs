@@ -57,7 +57,7 @@ fn tiny_models_match_python_onnxruntime() {
     let files = onnx_files(&dir.join("tiny"));
     assert!(files.len() >= 19, "{files:?}");
     for (i, f) in files.iter().enumerate() {
-        let m = Model::load(&rt, f, None).unwrap();
+        let m = Model::load_declared(&rt, f, &vln::agents::registry::contracts()).unwrap();
         let inputs = dummy_inputs(&m, &[("N", 3), ("B", 2), ("L", 5), ("T", 9), ("K", 4)], 100 + i as u64).unwrap();
         let refs: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
         let ours = m.run(&refs).unwrap();
@@ -90,17 +90,17 @@ fn broken_models_give_clear_errors() {
     let dir = models_dir();
     let rt = runtime();
     let b = dir.join("broken");
-    let e = Model::load(&rt, &b.join("renamed_input.onnx"), None).unwrap_err();
+    let e = Model::load_declared(&rt, &b.join("renamed_input.onnx"), &vln::agents::registry::contracts()).unwrap_err();
     let msg = e.to_string();
     assert!(matches!(e, ModelError::MissingTensor { .. }), "{msg}");
     assert!(msg.contains("renamed_input.onnx") && msg.contains("`rgb`") && msg.contains("pixels"), "{msg}");
 
-    let e = Model::load(&rt, &b.join("wrong_shape.onnx"), None).unwrap_err();
+    let e = Model::load_declared(&rt, &b.join("wrong_shape.onnx"), &vln::agents::registry::contracts()).unwrap_err();
     let msg = e.to_string();
     assert!(msg.contains("wrong_shape.onnx") && msg.contains("`depth`"), "{msg}");
     assert!(msg.contains("expected shape (N,256,256,1), got shape (?,128,128,1)"), "{msg}");
 
-    let m = Model::load(&rt, &b.join("nan_output.onnx"), None).unwrap();
+    let m = Model::load_declared(&rt, &b.join("nan_output.onnx"), &vln::agents::registry::contracts()).unwrap();
     let inputs = dummy_inputs(&m, &[("N", 2)], 1).unwrap();
     let e = m.run(&[("rgb", &inputs[0].1)]).unwrap_err();
     let msg = e.to_string();
@@ -108,25 +108,25 @@ fn broken_models_give_clear_errors() {
     assert!(msg.contains("nan_output.onnx") && msg.contains("`image_features`") && msg.contains("NaN"), "{msg}");
 
     // +inf is no better than NaN: the agent would act on it as on an ordinary score
-    let m = Model::load(&rt, &b.join("inf_output.onnx"), None).unwrap();
+    let m = Model::load_declared(&rt, &b.join("inf_output.onnx"), &vln::agents::registry::contracts()).unwrap();
     let e = m.run(&[("rgb", &inputs[0].1)]).unwrap_err();
     let msg = e.to_string();
     assert!(matches!(e, ModelError::NonFinite { .. }), "{msg}");
     assert!(msg.contains("inf_output.onnx") && msg.contains("`image_features`") && msg.contains("inf"), "{msg}");
 
     // a wrong input at call time names the tensor, the expected and the actual shape
-    let clip = Model::load(&rt, &dir.join("tiny/clip_image.onnx"), None).unwrap();
+    let clip = Model::load_declared(&rt, &dir.join("tiny/clip_image.onnx"), &vln::agents::registry::contracts()).unwrap();
     let small = Tensor::f32(vec![1, 3, 100, 100], vec![0.0; 30000]).unwrap();
     let msg = clip.run(&[("rgb", &small)]).unwrap_err().to_string();
     assert!(msg.contains("clip_image.onnx") && msg.contains("`rgb`") && msg.contains("(N=1,3,224,224)") && msg.contains("[1, 3, 100, 100]"), "{msg}");
     // symbolic axes must agree across inputs
-    let txt = Model::load(&rt, &dir.join("tiny/text_encoder.onnx"), None).unwrap();
+    let txt = Model::load_declared(&rt, &dir.join("tiny/text_encoder.onnx"), &vln::agents::registry::contracts()).unwrap();
     let ids = Tensor::i64(vec![2, 4], vec![5; 8]).unwrap();
     let mask = Tensor::i64(vec![3, 4], vec![1; 12]).unwrap();
     let msg = txt.run(&[("input_ids", &ids), ("attention_mask", &mask)]).unwrap_err().to_string();
     assert!(msg.contains("`attention_mask`") && msg.contains("B=2"), "{msg}");
     // and a model loaded as another contract says what it is
-    let msg = Model::load(&rt, &dir.join("tiny/clip_image.onnx"), vln::models::contract("depth_encoder")).unwrap_err().to_string();
+    let msg = Model::load(&rt, &dir.join("tiny/clip_image.onnx"), vln::agents::registry::contract("depth_encoder").unwrap()).unwrap_err().to_string();
     assert!(msg.contains("clip_image.onnx") && msg.contains("`clip_image`") && msg.contains("`depth_encoder`"), "{msg}");
 }
 
@@ -202,7 +202,7 @@ fn view(seed: u64) -> Vec<u8> {
 fn cache_is_identical_to_no_cache_and_encodes_once() {
     let dir = models_dir();
     let rt = Runtime::new(RuntimeOptions::with_threads(2, 2)).unwrap();
-    let clip = Model::load(&rt, &dir.join("tiny/clip_image.onnx"), None).unwrap();
+    let clip = Model::load_declared(&rt, &dir.join("tiny/clip_image.onnx"), &vln::agents::registry::contracts()).unwrap();
     let views: Vec<Vec<u8>> = (0..8).map(view).collect();
     let make = |k: &FeatureKey| vln::models::preprocess::clip_image_batch(&[(&views[k.node as usize][..], 64, 48)]);
     // steps that see overlapping sets of views, in different orders
@@ -314,8 +314,8 @@ fn synthetic_clip_matches_views_to_their_words() {
     let dir = models_dir();
     let rt = runtime();
     let syn = dir.join("synthetic");
-    let img = Model::load(&rt, &syn.join("clip_image.onnx"), None).unwrap();
-    let txt = Model::load(&rt, &syn.join("clip_text.onnx"), None).unwrap();
+    let img = Model::load_declared(&rt, &syn.join("clip_image.onnx"), &vln::agents::registry::contracts()).unwrap();
+    let txt = Model::load_declared(&rt, &syn.join("clip_text.onnx"), &vln::agents::registry::contracts()).unwrap();
     let tok = TextTokenizer::for_model(&syn.join("clip_text.onnx"), "clip_text", 77).unwrap();
     let pal = palette(dir);
     // each view: 60% one concept's colour on a grey wall
@@ -354,8 +354,8 @@ fn synthetic_waypoints_follow_free_space() {
     let dir = models_dir();
     let rt = runtime();
     let syn = dir.join("synthetic");
-    let depth = Model::load(&rt, &syn.join("depth_encoder.onnx"), None).unwrap();
-    let wp = Model::load(&rt, &syn.join("waypoint_predictor.onnx"), None).unwrap();
+    let depth = Model::load_declared(&rt, &syn.join("depth_encoder.onnx"), &vln::agents::registry::contracts()).unwrap();
+    let wp = Model::load_declared(&rt, &syn.join("waypoint_predictor.onnx"), &vln::agents::registry::contracts()).unwrap();
     // view 0: a wall 2 m ahead; the other 11: open to 10 m
     let views: Vec<Vec<f32>> = (0..12).map(|v| vec![if v == 0 { 2.0 } else { 10.0 }; 64 * 64]).collect();
     let batch: Vec<(&[f32], usize, usize)> = views.iter().map(|v| (&v[..], 64, 64)).collect();
@@ -373,7 +373,7 @@ fn synthetic_waypoints_follow_free_space() {
 #[test]
 fn check_dir_reports_every_model() {
     let dir = models_dir();
-    let reports = check_dir(&dir.join("tiny"), &RuntimeOptions::with_threads(1, 1)).unwrap();
+    let reports = check_dir(&dir.join("tiny"), &RuntimeOptions::with_threads(1, 1), &vln::agents::registry::contracts()).unwrap();
     assert!(reports.len() >= 19);
     for r in &reports {
         assert!(r.error.is_none(), "{:?}", r);
@@ -381,7 +381,7 @@ fn check_dir_reports_every_model() {
     }
     let table = render_table(&reports);
     assert!(table.contains("| clip_image.onnx | clip_image |"), "{table}");
-    let broken = check_dir(&dir.join("broken"), &RuntimeOptions::with_threads(1, 1)).unwrap();
+    let broken = check_dir(&dir.join("broken"), &RuntimeOptions::with_threads(1, 1), &vln::agents::registry::contracts()).unwrap();
     assert_eq!(broken.len(), 4);
     assert!(broken.iter().all(|r| r.error.is_some()));
     assert!(render_table(&broken).contains("FAIL"));

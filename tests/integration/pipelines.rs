@@ -101,12 +101,16 @@ fn ablation_variants_load_their_models_and_bad_options_are_errors() {
         ("bad2", agent("mv-topo", &tiny, "fusion = \"early\"\nsemantic_pool = \"avg\""), "semantic_pool"),
         ("bad3", agent("fild-nav", &tiny, "[agent.landmarks]\nwaypont = true"), "waypont"),
         ("bad4", agent("fild-nav", &tiny, "[agent.landmarks]\ntemperature = -1.0"), "temperature"),
-        ("bad5", agent("mv-topo", &tiny, "fuson = \"late\""), "fuson"),
+        ("bad5", agent("mv-topo", &tiny, "fuson = \"late\""), "agent `mv-topo` has no such option"),
+        ("bad6", agent("etpnav", &tiny, "controller = \"teleport\""), "controller"),
+        ("bad7", agent("mv-topos", &tiny, ""), "registered: oracle, random, forward, etpnav, mv-topo, fild-nav"),
     ] {
         let cfg = config(t.path(), name, &a);
         let (code, _, err) = vln(&["eval", "--config", cfg.to_str().unwrap(), "-q"]);
         assert_eq!(code, vln::exit_codes::BAD_INPUT, "{name}: {err}");
         assert!(err.contains(want), "{name}: {err}");
+        // the file, then the table the error is in
+        assert!(err.contains(&format!("{}: [agent]", cfg.display())), "{name}: {err}");
     }
 }
 

@@ -108,7 +108,7 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     let rt = Runtime::new(RuntimeOptions::with_threads(2, 1)).expect("ONNX Runtime from .venv (bash scripts/setup.sh)");
     let modules = rep["modules"].as_array().unwrap();
     let contracts: std::collections::BTreeSet<&str> = modules.iter().map(|m| m["contract"].as_str().unwrap()).collect();
-    for c in vln::models::CONTRACTS.iter().map(|c| c.name) {
+    for c in vln::agents::registry::contracts().into_iter().map(|c| c.name) {
         assert!(contracts.contains(c), "no export for contract {c}: {contracts:?}");
     }
     // the trained tree: every model file a pipeline loads (stem = file name), each in a folder
@@ -124,7 +124,7 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     let mut failures = Vec::new();
     for m in modules {
         let onnx = PathBuf::from(m["onnx"].as_str().unwrap());
-        let model = Model::load(&rt, &onnx, None).unwrap_or_else(|e| panic!("{e}"));
+        let model = Model::load_declared(&rt, &onnx, &vln::agents::registry::contracts()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(model.contract.name, m["contract"].as_str().unwrap(), "{}", onnx.display());
         let set = m["set"].as_str().unwrap();
         assert_eq!(model.meta("vln.size"), Some(if is_vln(set) { "trained" } else { "checkpoint" }), "{}", onnx.display());
@@ -174,7 +174,7 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     let sets = ["clip", "bert", "ddppo", "etpnav"].map(String::from).into_iter().chain(std::iter::once("shared").chain(VLN_FOLDERS.iter().map(|(f, _, _)| *f)).map(|f| format!("vln/{f}")));
     for set in sets {
         let dir = check_out().join("models").join(set);
-        let reports = check_dir(&dir, &RuntimeOptions::with_threads(2, 1)).unwrap();
+        let reports = check_dir(&dir, &RuntimeOptions::with_threads(2, 1), &vln::agents::registry::contracts()).unwrap();
         assert!(!reports.is_empty(), "{}", dir.display());
         for r in &reports {
             assert!(r.error.is_none(), "{}: {:?}", dir.display(), r);
@@ -193,9 +193,9 @@ fn export_contracts_agree_with_vln() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table: Value = serde_json::from_slice(&o.stdout).unwrap();
     let table = table.as_object().unwrap();
-    assert_eq!(table.len(), vln::models::CONTRACTS.len(), "every contract: {table:?}");
+    assert_eq!(table.len(), vln::agents::registry::contracts().len(), "every contract: {table:?}");
     for (name, spec) in table {
-        let c = vln::models::contract(name).unwrap_or_else(|| panic!("exporter contract {name} is not vln's"));
+        let c = vln::agents::registry::contract(name).unwrap_or_else(|| panic!("exporter contract {name} is not vln's"));
         for (kind, ours) in [("inputs", c.inputs), ("outputs", c.outputs)] {
             let theirs = spec[kind].as_array().unwrap();
             assert_eq!(theirs.len(), ours.len(), "{name} {kind}");

@@ -1,7 +1,7 @@
 //! ETPNav (An et al., "ETPNav: Evolving Topological Planning for Vision-Language Navigation
 //! in Continuous Environments") as a pipeline of swappable stages:
 //!
-//! 1. observation: 12 views at 30 degrees (`observe::Panorama`, cached per view);
+//! 1. observation: 12 views at 30 degrees (`perception::Panorama`, cached per view);
 //! 2. waypoints (`stages::WaypointStage`): `model` (depth encoder -> waypoint predictor ->
 //!    `waypoints::peaks`) or `oracle` (the scene's navigation graph);
 //! 3. node encoding (`stages::NodeEncoderStage`): ETPNav's panorama encoder (or none for the
@@ -10,28 +10,30 @@
 //! 5. planner (`planner::PlannerStage`): `model` (text encoder once per episode + graph
 //!    planner) or `oracle` (ghost nearest the goal by geodesic distance); STOP rule in
 //!    `planner::decide`;
-//! 6. low-level control (`control`).
+//! 6. low-level control (`agents::control`: ETPNav's rotate-then-forward with tryout, or the
+//!    geodesic follower).
 //!
-//! Variants (MV-Topo, FILD-Nav) build a `Pipeline` with their own stage implementations and
-//! reuse the episode loop (`EtpnavAgent`), the map and the control.
+//! Variants (MV-Topo, FILD-Nav) start from the backbone's parts ([`Backbone`]), replace the
+//! stages they change, and run the same episode loop ([`EtpnavAgent`]). Per-episode state
+//! lives in the episode's [`EpisodeState`], which the loop creates at reset.
 
-pub mod control;
-pub mod observe;
+pub mod contracts;
 pub mod planner;
 pub mod stages;
 pub mod trace;
 pub mod waypoints;
 
-use super::{Agent, AgentError, AgentFactory, BuildContext, EpisodeContext};
+use super::control::{self, Controller};
+use super::options::{opt_err, Options};
+use super::perception::{ModelDir, Panorama, ViewInput};
+use super::registry::{AgentSpec, OptionSpec};
+use super::{Agent, AgentError, AgentFactory, BuildContext, EpisodeContext, EpisodeState};
 use crate::env::{Action, ReplayEnv};
 use crate::maps::topo::{Entry, TopoMap, LOC_THRESHOLD};
-use crate::models::{contract, FeatureCache, Model, Runtime, RuntimeOptions, TextTokenizer};
-use observe::{model_err, Panorama, ViewEncoder, ViewInput};
+use crate::models::FeatureCache;
 use planner::{decide, Decision, ModelPlanner, OraclePlanner, PlanInput, PlannerStage};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use stages::{ModelWaypoints, NoFeatures, NodeEncoderStage, OracleWaypoints, PanoramaNodeEncoder, StepCtx, WaypointStage};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -96,14 +98,51 @@ pub struct PipelineOptions {
     /// None: 15 for R2R-CE, 25 for RxR-CE (ETPNav's IL.max_traj_len), from the profile.
     pub max_traj_len: Option<usize>,
     pub loc_threshold: f64,
-    /// None: when the profile does not allow sliding (ETPNav's `tryout and not ALLOW_SLIDING`).
-    pub tryout: Option<bool>,
 }
 
 impl Default for PipelineOptions {
     fn default() -> Self {
-        PipelineOptions { heading_bucket_deg: 1.0, max_traj_len: None, loc_threshold: LOC_THRESHOLD, tryout: None }
+        PipelineOptions { heading_bucket_deg: 1.0, max_traj_len: None, loc_threshold: LOC_THRESHOLD }
     }
+}
+
+/// The backbone's options (variants take these too).
+pub const OPTIONS: &[OptionSpec] = &[
+    OptionSpec { key: "models", default: "\"models/synthetic\"", about: "the model folder (frozen encoders, waypoint predictor, text/panorama encoders, planner)" },
+    OptionSpec { key: "waypoints", default: "\"model\"", about: "\"model\" (depth encoder + waypoint predictor + ETPNav's NMS) or \"oracle\" (the navigation graph)" },
+    OptionSpec { key: "planner", default: "\"model\"", about: "\"model\" (text encoder + graph planner) or \"oracle\" (the ghost nearest the goal)" },
+    OptionSpec { key: "controller", default: "\"rotate-forward\"", about: "\"rotate-forward\" (ETPNav's control) or \"geodesic\" (an oracle follower of the planner's targets)" },
+    OptionSpec { key: "tryout", default: "\"auto\"", about: "rotate-forward's tryout on collisions: true, false or \"auto\" (when the profile does not slide)" },
+    OptionSpec { key: "cache", default: "true", about: "the per-run feature cache" },
+    OptionSpec { key: "heading_bucket_deg", default: "1.0", about: "views are rendered at headings snapped to this (must divide 30)" },
+    OptionSpec { key: "max_traj_len", default: "15 / 25", about: "planning steps (R2R-CE / RxR-CE, ETPNav's IL.max_traj_len)" },
+    OptionSpec { key: "loc_threshold", default: "0.5", about: "ETPNav's loc_noise: waypoints within it of a node or ghost merge, metres" },
+    OptionSpec { key: "oracle_range", default: "3.5", about: "oracle waypoints: graph viewpoints within this, metres" },
+    OptionSpec { key: "oracle_probes", default: "true", about: "oracle waypoints: also the control's executable end points in the 12 view directions" },
+    OptionSpec { key: "oracle_stop_distance", default: "1.5", about: "oracle planner: STOP within this geodesic distance, metres" },
+    OptionSpec { key: "text_encoder_rxr", default: "\"text_encoder_rxr\"", about: "the RxR-CE text encoder's file stem (used when present)" },
+];
+
+pub const AGENT: AgentSpec = AgentSpec {
+    name: "etpnav",
+    about: "the ETPNav backbone: waypoint predictor, topological map with ghost nodes, graph-aware cross-modal planner, rotate-then-forward control",
+    options: &[OPTIONS],
+    contracts: &[contracts::CONTRACTS],
+    build: |o, ctx| Ok(Box::new(EtpnavFactory::from_options(o, ctx)?)),
+};
+
+/// The backbone as its options give it: the stages, the controller and what they share. A
+/// variant replaces the stages it changes, then calls [`Backbone::into_pipeline`].
+pub struct Backbone {
+    pub waypoints: Box<dyn WaypointStage>,
+    pub nodes: Box<dyn NodeEncoderStage>,
+    pub planner: Box<dyn PlannerStage>,
+    pub controller: Box<dyn Controller>,
+    pub cache: FeatureCache,
+    pub timings: Arc<Timings>,
+    pub options: PipelineOptions,
+    /// The model folder, when a stage uses models.
+    pub models: Option<ModelDir>,
 }
 
 /// The stages of one run, shared by all episodes.
@@ -111,6 +150,7 @@ pub struct Pipeline {
     pub waypoints: Box<dyn WaypointStage>,
     pub nodes: Box<dyn NodeEncoderStage>,
     pub planner: Box<dyn PlannerStage>,
+    pub controller: Box<dyn Controller>,
     pub cache: FeatureCache,
     pub timings: Arc<Timings>,
     pub options: PipelineOptions,
@@ -124,6 +164,7 @@ impl Pipeline {
             "waypoints": self.waypoints.name(),
             "planner": self.planner.name(),
             "node_encoder": self.nodes.name(),
+            "controller": self.controller.name(),
             "models": self.models_dir.as_ref().map(|p| p.display().to_string()),
             "feature_cache": {
                 "enabled": self.cache.enabled(),
@@ -134,148 +175,48 @@ impl Pipeline {
     }
 }
 
-pub struct EtpnavFactory {
-    pub pipeline: Arc<Pipeline>,
-}
-
-fn opt_err(key: &str, reason: impl Into<String>) -> AgentError {
-    AgentError::Option { key: key.into(), reason: reason.into() }
-}
-
-fn get_str<'a>(o: &'a toml::Table, key: &str, default: &'a str) -> Result<&'a str, AgentError> {
-    match o.get(key) {
-        None => Ok(default),
-        Some(toml::Value::String(s)) => Ok(s),
-        Some(v) => Err(opt_err(key, format!("expected a string, got {v}"))),
-    }
-}
-
-fn get_f64(o: &toml::Table, key: &str, default: f64) -> Result<f64, AgentError> {
-    match o.get(key) {
-        None => Ok(default),
-        Some(toml::Value::Float(f)) => Ok(*f),
-        Some(toml::Value::Integer(i)) => Ok(*i as f64),
-        Some(v) => Err(opt_err(key, format!("expected a number, got {v}"))),
-    }
-}
-
-fn get_bool(o: &toml::Table, key: &str) -> Result<Option<bool>, AgentError> {
-    match o.get(key) {
-        None => Ok(None),
-        Some(toml::Value::Boolean(b)) => Ok(Some(*b)),
-        Some(toml::Value::String(s)) if s == "auto" => Ok(None),
-        Some(v) => Err(opt_err(key, format!("expected true, false or \"auto\", got {v}"))),
-    }
-}
-
-pub const OPTION_KEYS: &[&str] = &["waypoints", "planner", "models", "cache", "heading_bucket_deg", "max_traj_len", "loc_threshold", "tryout", "oracle_range", "oracle_probes", "oracle_stop_distance", "text_encoder_rxr"];
-
-/// Loads the model files a pipeline needs from one folder.
-pub struct ModelDir {
-    pub dir: PathBuf,
-    pub runtime: Runtime,
-    log: crate::agents::ModelLog,
-}
-
-impl ModelDir {
-    pub fn open(dir: &Path, ctx: &BuildContext) -> Result<Self, AgentError> {
-        if !dir.is_dir() {
-            return Err(opt_err("models", format!("{} is not a folder (build it with `.venv/bin/python scripts/build_models.py --size tiny|synthetic|reference`)", dir.display())));
-        }
-        let runtime = Runtime::new(RuntimeOptions { library: ctx.ort_library.clone(), threads: ctx.threads.max(1), workers: ctx.workers.max(1), device: Default::default() }).map_err(model_err)?;
-        Ok(ModelDir { dir: dir.to_path_buf(), runtime, log: ctx.models.clone() })
-    }
-
-    pub fn path(&self, file: &str) -> PathBuf {
-        self.dir.join(format!("{file}.onnx"))
-    }
-
-    /// `file`.onnx checked against contract `contract_name` (errors name the model).
-    pub fn load(&self, file: &str, contract_name: &str) -> Result<Arc<Model>, AgentError> {
-        let path = self.path(file);
-        if !path.is_file() {
-            return Err(opt_err("models", format!("{} not found", path.display())));
-        }
-        let model = Model::load(&self.runtime, &path, contract(contract_name)).map_err(model_err)?;
-        self.log.record(&model);
-        Ok(Arc::new(model))
-    }
-
-    pub fn encoder(&self, file: &str, contract_name: &str, input: ViewInput) -> Result<Arc<ViewEncoder>, AgentError> {
-        let model = self.load(file, contract_name)?;
-        let (input_name, output_name) = match input {
-            ViewInput::Depth => ("depth", "depth_features"),
-            ViewInput::ClipRgb | ViewInput::ImagenetRgb => ("rgb", if contract_name == "semantic_encoder" { "semantic_features" } else { "image_features" }),
-        };
-        Ok(Arc::new(ViewEncoder { name: file.to_string(), model, input, input_name, output_name }))
-    }
-
-    pub fn text(&self, file: &str, max_len: usize) -> Result<(Arc<Model>, Arc<TextTokenizer>), AgentError> {
-        let m = self.load(file, "text_encoder")?;
-        let tok = TextTokenizer::for_model(&m.path, "text_encoder", max_len).map_err(model_err)?;
-        Ok((m, Arc::new(tok)))
-    }
-}
-
-impl EtpnavFactory {
+impl Backbone {
     pub fn from_options(options: &toml::Table, ctx: &BuildContext) -> Result<Self, AgentError> {
-        for k in options.keys() {
-            if !OPTION_KEYS.contains(&k.as_str()) {
-                return Err(opt_err(k, format!("agent `etpnav` has no such option (options: {})", OPTION_KEYS.join(", "))));
-            }
-        }
-        let wp = get_str(options, "waypoints", "model")?;
-        let pl = get_str(options, "planner", "model")?;
-        if !["model", "oracle"].contains(&wp) {
-            return Err(opt_err("waypoints", format!("`{wp}`: expected \"model\" or \"oracle\"")));
-        }
-        if !["model", "oracle"].contains(&pl) {
-            return Err(opt_err("planner", format!("`{pl}`: expected \"model\" or \"oracle\"")));
-        }
-        let bucket = get_f64(options, "heading_bucket_deg", 1.0)?;
+        let o = Options::new(options);
+        let wp = o.choice("waypoints", &["model", "oracle"], "model")?;
+        let pl = o.choice("planner", &["model", "oracle"], "model")?;
+        let bucket = o.f64("heading_bucket_deg", 1.0)?;
         let per_view = 30.0 / bucket;
         if !(bucket > 0.0 && bucket <= 30.0 && (per_view - per_view.round()).abs() < 1e-9) {
             return Err(opt_err("heading_bucket_deg", "must divide 30 degrees (e.g. 1, 3, 15)"));
         }
-        let max_traj_len = match options.get("max_traj_len") {
-            None => None,
-            Some(toml::Value::Integer(i)) if *i >= 1 => Some(*i as usize),
-            Some(v) => return Err(opt_err("max_traj_len", format!("expected a positive integer, got {v}"))),
-        };
-        let loc_threshold = get_f64(options, "loc_threshold", LOC_THRESHOLD)?;
+        let max_traj_len = o.positive("max_traj_len")?;
+        let loc_threshold = o.f64("loc_threshold", LOC_THRESHOLD)?;
         if !(loc_threshold > 0.0) {
             return Err(opt_err("loc_threshold", "must be positive"));
         }
-        let cache = match options.get("cache") {
-            None => true,
-            Some(toml::Value::Boolean(b)) => *b,
-            Some(v) => return Err(opt_err("cache", format!("expected true or false, got {v}"))),
-        };
-        let oracle_range = get_f64(options, "oracle_range", 3.5)?;
-        let oracle_stop = get_f64(options, "oracle_stop_distance", 1.5)?;
-        let options_ = PipelineOptions { heading_bucket_deg: bucket, max_traj_len, loc_threshold, tryout: get_bool(options, "tryout")? };
+        let cache = o.bool("cache", true)?;
+        let oracle_range = o.f64("oracle_range", 3.5)?;
+        let oracle_stop = o.f64("oracle_stop_distance", 1.5)?;
+        let controller = control::from_name(o.str("controller", "rotate-forward")?, o.auto_bool("tryout")?)?;
         let timings = Arc::new(Timings::default());
         let needs_models = wp == "model" || pl == "model";
-        let dir = PathBuf::from(get_str(options, "models", "models/synthetic")?);
+        let dir = PathBuf::from(o.str("models", "models/synthetic")?);
         let models = if needs_models { Some(ModelDir::open(&dir, ctx)?) } else { None };
         let m = || models.as_ref().ok_or_else(|| AgentError::Failed("etpnav: no model folder".into()));
+        use super::perception::contracts as enc;
         let waypoints: Box<dyn WaypointStage> = if wp == "model" {
-            Box::new(ModelWaypoints { depth: m()?.encoder("depth_encoder", "depth_encoder", ViewInput::Depth)?, predictor: m()?.load("waypoint_predictor", "waypoint_predictor")? })
+            Box::new(ModelWaypoints { depth: m()?.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?, predictor: m()?.load("waypoint_predictor", &contracts::WAYPOINT_PREDICTOR)? })
         } else {
-            Box::new(OracleWaypoints { range: oracle_range, min_distance: loc_threshold, probes: get_bool(options, "oracle_probes")?.unwrap_or(true) })
+            Box::new(OracleWaypoints { range: oracle_range, min_distance: loc_threshold, probes: o.bool("oracle_probes", true)? })
         };
         let (nodes, planner): (Box<dyn NodeEncoderStage>, Box<dyn PlannerStage>) = if pl == "model" {
             let md = m()?;
-            let rxr_file = get_str(options, "text_encoder_rxr", "text_encoder_rxr")?;
+            let rxr_file = o.str("text_encoder_rxr", "text_encoder_rxr")?;
             let text_rxr = if md.path(rxr_file).is_file() { Some(md.text(rxr_file, crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
             (
                 Box::new(PanoramaNodeEncoder {
-                    rgb: md.encoder("clip_image", "clip_image", ViewInput::ClipRgb)?,
-                    depth: md.encoder("depth_encoder", "depth_encoder", ViewInput::Depth)?,
-                    panorama: md.load("panorama_encoder", "panorama_encoder")?,
+                    rgb: md.encoder("clip_image", &enc::CLIP_IMAGE, ViewInput::ClipRgb)?,
+                    depth: md.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?,
+                    panorama: md.load("panorama_encoder", &contracts::PANORAMA_ENCODER)?,
                 }),
                 Box::new(ModelPlanner {
-                    planner: md.load("planner", "planner")?,
+                    planner: md.load("planner", &contracts::PLANNER)?,
                     text_r2r: md.text("text_encoder", crate::models::tokenize::R2R_MAX_TOKENS)?,
                     text_rxr,
                     timings: timings.clone(),
@@ -284,17 +225,39 @@ impl EtpnavFactory {
         } else {
             (Box::new(NoFeatures), Box::new(OraclePlanner { stop_distance: oracle_stop }))
         };
-        Ok(EtpnavFactory {
-            pipeline: Arc::new(Pipeline {
-                waypoints,
-                nodes,
-                planner,
-                cache: FeatureCache::new(cache),
-                timings,
-                options: options_,
-                models_dir: needs_models.then_some(dir),
-            }),
+        Ok(Backbone {
+            waypoints,
+            nodes,
+            planner,
+            controller,
+            cache: FeatureCache::new(cache),
+            timings,
+            options: PipelineOptions { heading_bucket_deg: bucket, max_traj_len, loc_threshold },
+            models,
         })
+    }
+
+    pub fn into_pipeline(self) -> Pipeline {
+        Pipeline {
+            waypoints: self.waypoints,
+            nodes: self.nodes,
+            planner: self.planner,
+            controller: self.controller,
+            cache: self.cache,
+            timings: self.timings,
+            options: self.options,
+            models_dir: self.models.map(|m| m.dir),
+        }
+    }
+}
+
+pub struct EtpnavFactory {
+    pub pipeline: Arc<Pipeline>,
+}
+
+impl EtpnavFactory {
+    pub fn from_options(options: &toml::Table, ctx: &BuildContext) -> Result<Self, AgentError> {
+        Ok(EtpnavFactory { pipeline: Arc::new(Backbone::from_options(options, ctx)?.into_pipeline()) })
     }
 }
 
@@ -355,8 +318,9 @@ impl EtpnavAgent {
         let profile = env.profile().clone();
         let rxr = profile.name.starts_with("rxr");
         let max_len = p.options.max_traj_len.unwrap_or(if rxr { 25 } else { 15 });
-        let tryout = p.options.tryout.unwrap_or(!profile.allow_sliding);
-        let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
+        let mut episode = EpisodeState::default();
+        p.waypoints.start_episode(&mut episode, ctx)?;
+        let mut controller = p.controller.start(env, ctx)?;
         let mut planner = p.planner.start_episode(env, ctx)?;
         let mut map = TopoMap::new(p.options.loc_threshold);
         let mut prev: Option<usize> = None;
@@ -369,7 +333,7 @@ impl EtpnavAgent {
             p.timings.planning_steps.fetch_add(1, Ordering::Relaxed);
             let mut pano = Panorama::new(env, p.options.heading_bucket_deg)?;
             let (wps, node_embed, cand_embeds) = {
-                let mut step = StepCtx { env, pano: &mut pano, cache: &p.cache, timings: &p.timings, map: &map };
+                let mut step = StepCtx { env, pano: &mut pano, cache: &p.cache, timings: &p.timings, map: &map, episode: &mut episode };
                 let wps = p.waypoints.predict(&mut step, ctx)?;
                 let (ne, ce) = if p.planner.needs_features() { p.nodes.encode(&mut step, &wps)? } else { (Vec::new(), vec![Vec::new(); wps.len()]) };
                 (wps, ne, ce)
@@ -399,7 +363,7 @@ impl EtpnavAgent {
                 Decision::Stop { node, .. } => {
                     let path = map.shortest_path(cur, node).unwrap_or_default();
                     let pts: Vec<_> = path.iter().skip(1).map(|&i| map.nodes[i].position).collect();
-                    st.tryouts = control::multi_step_control(env, &pts, tryout, &mut rng);
+                    st.tryouts = controller.follow(env, &pts)?;
                     env.step(Action::Stop);
                 }
                 Decision::Ghost { id, .. } => {
@@ -409,9 +373,9 @@ impl EtpnavAgent {
                     let (_, front) = map.front_of(&g);
                     let path = map.shortest_path(cur, front).unwrap_or_default();
                     let pts: Vec<_> = path.iter().skip(1).map(|&i| map.nodes[i].position).collect();
-                    st.tryouts = control::multi_step_control(env, &pts, tryout, &mut rng);
+                    st.tryouts = controller.follow(env, &pts)?;
                     if !env.is_done() {
-                        st.tryouts += control::single_step_control(env, g.mean, tryout, &mut rng);
+                        st.tryouts += controller.go_to(env, g.mean)?;
                     }
                     // ETPNav: the next node connects to the front node, and the ghost is consumed
                     prev = Some(front);
@@ -427,7 +391,10 @@ impl EtpnavAgent {
                 break;
             }
         }
-        let _ = Entry::Stop;
-        serde_json::to_value(&out).map_err(|e| AgentError::Failed(format!("etpnav trace: {e}")))
+        let mut value = serde_json::to_value(&out).map_err(|e| AgentError::Failed(format!("etpnav trace: {e}")))?;
+        if let (Some((k, v)), Some(m)) = (p.waypoints.finish_episode(&mut episode, ctx), value.as_object_mut()) {
+            m.insert(k, v);
+        }
+        Ok(value)
     }
 }

@@ -1,7 +1,7 @@
 //! The global planner stage: scores the stop node and the ghosts of the topological map
 //! (`_nav_gmap_variable` and `rollout` in ETPNav's ss_trainer_ETP.py), and the STOP rule.
 
-use super::observe::model_err;
+use crate::agents::perception::model_err;
 use crate::agents::{AgentError, EpisodeContext};
 use crate::env::ReplayEnv;
 use crate::geometry::Point3;

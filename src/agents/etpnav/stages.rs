@@ -2,10 +2,10 @@
 //! MV-Topo swaps the node encoder (fused RGB/depth/semantic views), FILD-Nav the waypoint
 //! predictor (DINOv2 + depth + landmark features) and the planner's node features.
 
-use super::observe::{model_err, spatial_mean, stack, Panorama, ViewEncoder};
 use super::waypoints::{self, cw_to_cc, view_cc_of_row, view_cw_of_row, Waypoint, NUM_ANGLES, NUM_VIEWS};
 use super::{Stage, Timings};
-use crate::agents::{AgentError, EpisodeContext};
+use crate::agents::perception::{model_err, spatial_mean, stack, Panorama, ViewEncoder};
+use crate::agents::{AgentError, EpisodeContext, EpisodeState};
 use crate::env::ReplayEnv;
 use crate::geometry::{distance_xz, heading_towards, wrap_angle};
 use crate::maps::topo::TopoMap;
@@ -22,12 +22,23 @@ pub struct StepCtx<'s, 'e, 'a> {
     pub timings: &'s Timings,
     /// The map before this step's update.
     pub map: &'s TopoMap,
+    /// The episode's per-episode state (each stage's own, by type).
+    pub episode: &'s mut EpisodeState,
 }
 
-/// Candidate waypoints around the agent.
+/// Candidate waypoints around the agent. Shared by all episodes; what a stage keeps for one
+/// episode it puts in the episode's [`EpisodeState`] when the episode starts.
 pub trait WaypointStage: Send + Sync {
     fn name(&self) -> &str;
     fn predict(&self, step: &mut StepCtx, ctx: &EpisodeContext) -> Result<Vec<Waypoint>, AgentError>;
+    /// Called once before the episode's first planning step.
+    fn start_episode(&self, _state: &mut EpisodeState, _ctx: &EpisodeContext) -> Result<(), AgentError> {
+        Ok(())
+    }
+    /// Called after the episode's last step: an entry for the episode's trace.
+    fn finish_episode(&self, _state: &mut EpisodeState, _ctx: &EpisodeContext) -> Option<(String, serde_json::Value)> {
+        None
+    }
 }
 
 /// Features of the current node (panorama mean) and of each waypoint's ghost.
@@ -117,8 +128,8 @@ impl WaypointStage for OracleWaypoints {
             // the viewpoint itself when that gets within the localisation threshold of it,
             // else that end point when it makes headway (with 30-degree turns and no sliding, a
             // doorway is often only reachable in two legs)
-            let (ang, _) = super::control::relative_heading(pose.position, vp, pose.heading);
-            let (act, n) = super::control::turn_actions(ang, profile.turn_angle_deg);
+            let (ang, _) = crate::agents::control::rotate_forward::relative_heading(pose.position, vp, pose.heading);
+            let (act, n) = crate::agents::control::rotate_forward::turn_actions(ang, profile.turn_angle_deg);
             let sign = if act == crate::env::Action::TurnLeft { 1.0 } else { -1.0 };
             let h = pose.heading + sign * n as f64 * profile.turn_angle();
             let f = crate::geometry::heading_direction(h);

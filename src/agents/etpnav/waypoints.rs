@@ -35,7 +35,7 @@ use std::f64::consts::TAU;
 
 pub const NUM_ANGLES: usize = 120;
 pub const NUM_DISTANCES: usize = 12;
-pub const NUM_VIEWS: usize = 12;
+pub use crate::agents::perception::NUM_VIEWS;
 pub const HEATMAP_OFFSET: usize = 5;
 pub const MAX_PREDICTIONS: usize = 5;
 /// (x = distance, y = angle), as ETPNav passes `sigma=(7.0, 5.0)`.

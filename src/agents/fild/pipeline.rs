@@ -15,14 +15,17 @@
 //! - planner (`FildPlanner`): `fild_planner` with `gmap_landmark_fts`; `landmarks.node =
 //!   false` keeps the backbone's node encoder and planner.
 
+use super::contracts;
 use super::landmarks::LandmarkParams;
-use super::scoring::{episode_key, mean_rows, view_row, LandmarkScorer, CLIP_DIM};
-use crate::agents::etpnav::observe::{model_err, stack, ViewEncoder, ViewInput};
+use super::scoring::{mean_rows, view_row, LandmarkScorer, CLIP_DIM};
 use crate::agents::etpnav::planner::{encode_instruction, graph_tensors, plan_output, EpisodePlanner, PlanInput, PlanOutput, PlannerStage};
 use crate::agents::etpnav::stages::{NodeEncoderStage, StepCtx, WaypointStage};
 use crate::agents::etpnav::waypoints::{self, Waypoint};
-use crate::agents::etpnav::{EtpnavAgent, EtpnavFactory, ModelDir, Pipeline, Stage, Timings};
-use crate::agents::{Agent, AgentError, AgentFactory, BuildContext, EpisodeContext};
+use crate::agents::etpnav::{Backbone, EtpnavAgent, Pipeline, Stage, Timings};
+use crate::agents::options::Options;
+use crate::agents::perception::{contracts as enc, model_err, stack, ViewEncoder, ViewInput};
+use crate::agents::registry::{AgentSpec, OptionSpec};
+use crate::agents::{Agent, AgentError, AgentFactory, BuildContext, EpisodeContext, EpisodeState};
 use crate::env::ReplayEnv;
 use crate::models::{Model, Tensor, TextTokenizer};
 use std::sync::Arc;
@@ -32,12 +35,22 @@ use std::time::Instant;
 const PANO_DIM: usize = 768;
 
 /// FILD-Nav's own options; the rest go to the backbone.
-pub const OPTION_KEYS: [&str; 1] = ["landmarks"];
+pub const OPTIONS: &[OptionSpec] = &[OptionSpec {
+    key: "landmarks",
+    default: "{ waypoint = true, node = true, temperature = 0.01, max_primary = 8, num_co = 5 }",
+    about: "[agent.landmarks]: landmark-guided waypoints and landmark-enhanced nodes (Table 2), tau of Eq. 2-3, landmarks kept",
+}];
+
+pub const AGENT: AgentSpec = AgentSpec {
+    name: "fild-nav",
+    about: "FILD-Nav: vision-constrained landmark scoring (Eq. 2-6) driving landmark-guided waypoints and landmark-enhanced node features, on the ETPNav backbone",
+    options: &[OPTIONS, crate::agents::etpnav::OPTIONS],
+    contracts: &[contracts::CONTRACTS, crate::agents::etpnav::contracts::CONTRACTS],
+    build: |o, ctx| Ok(Box::new(FildFactory::from_options(o, ctx)?)),
+};
 pub const LANDMARK_KEYS: [&str; 5] = ["waypoint", "node", "temperature", "max_primary", "num_co"];
 
-fn opt_err(key: &str, reason: impl Into<String>) -> AgentError {
-    AgentError::Option { key: key.into(), reason: reason.into() }
-}
+use crate::agents::options::opt_err;
 
 /// `[agent.landmarks]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,6 +115,17 @@ pub enum FildPredictor {
 }
 
 impl WaypointStage for FildWaypoints {
+    fn start_episode(&self, state: &mut EpisodeState, ctx: &EpisodeContext) -> Result<(), AgentError> {
+        match &self.landmarks {
+            Some(l) => l.begin(state, ctx.episode),
+            None => Ok(()),
+        }
+    }
+    fn finish_episode(&self, state: &mut EpisodeState, ctx: &EpisodeContext) -> Option<(String, serde_json::Value)> {
+        let l = self.landmarks.as_ref()?;
+        let steps = l.end(state);
+        Some(("landmarks".into(), serde_json::json!({ "names": ctx.episode.landmarks.iter().map(|l| &l.name).collect::<Vec<_>>(), "steps": steps })))
+    }
     fn name(&self) -> &str {
         match &self.predictor {
             FildPredictor::Model { use_landmark: true, .. } => "fild_waypoint_predictor",
@@ -154,9 +178,8 @@ impl NodeEncoderStage for FildNodeEncoder {
         "panorama_encoder+landmarks"
     }
     fn encode(&self, step: &mut StepCtx, wps: &[Waypoint]) -> Result<(Vec<f32>, Vec<Vec<f32>>), AgentError> {
-        let key = episode_key(step.env);
         let (mut node, mut ghosts) = self.inner.encode(step, wps)?;
-        let c = self.landmarks.current(key).ok_or_else(|| AgentError::Failed("fild-nav: no landmark step before node encoding".into()))?;
+        let c = self.landmarks.current(step.episode).ok_or_else(|| AgentError::Failed("fild-nav: no landmark step before node encoding".into()))?;
         node.extend(mean_rows(&c));
         for (g, w) in ghosts.iter_mut().zip(wps) {
             g.extend(view_row(&c, w.view_cw));
@@ -245,35 +268,24 @@ pub struct FildFactory {
 
 impl FildFactory {
     pub fn from_options(options: &toml::Table, ctx: &BuildContext) -> Result<Self, AgentError> {
+        let o = Options::new(options);
         let lopts = LandmarkOptions::parse(options.get("landmarks"))?;
-        let mut rest = options.clone();
-        for k in OPTION_KEYS {
-            rest.remove(k);
-        }
-        let base = EtpnavFactory::from_options(&rest, ctx).map_err(|e| match e {
-            AgentError::Option { key, reason } if reason.contains("has no such option") => {
-                AgentError::Option { key, reason: format!("agent `fild-nav` has no such option (its own: {}; the backbone's: {})", OPTION_KEYS.join(", "), crate::agents::etpnav::OPTION_KEYS.join(", ")) }
-            }
-            e => e,
-        })?;
-        let mut p = Arc::try_unwrap(base.pipeline).map_err(|_| AgentError::Failed("fild-nav: backbone pipeline is shared".into()))?;
-        let model_wp = rest.get("waypoints").and_then(|v| v.as_str()).unwrap_or("model") == "model";
+        let rest = o.without(&["landmarks"]);
+        let model_wp = Options::new(&rest).str("waypoints", "model")? == "model";
+        let mut p = Backbone::from_options(&rest, ctx)?;
         let model_pl = p.planner.needs_features();
-        let md = match &p.models_dir {
-            Some(d) => Some(ModelDir::open(d, ctx)?),
-            None => None,
-        };
-        let m = || md.as_ref().ok_or_else(|| AgentError::Failed("fild-nav: no model folder".into()));
+        let md = p.models.as_ref();
+        let m = || md.ok_or_else(|| AgentError::Failed("fild-nav: no model folder".into()));
         let node_lm = lopts.node && model_pl;
         let scorer = if (lopts.waypoint && model_wp) || node_lm {
             let md = m()?;
-            let clip_text = md.load("clip_text", "clip_text")?;
+            let clip_text = md.load("clip_text", &enc::CLIP_TEXT)?;
             let tok = TextTokenizer::for_model(&clip_text.path, "clip_text", crate::models::tokenize::CLIP_CONTEXT).map_err(model_err)?;
             Some(Arc::new(LandmarkScorer::new(
-                md.encoder("clip_image", "clip_image", ViewInput::ClipRgb)?,
+                md.encoder("clip_image", &enc::CLIP_IMAGE, ViewInput::ClipRgb)?,
                 clip_text,
                 Arc::new(tok),
-                md.load("landmark_scorer", "landmark_scorer")?,
+                md.load("landmark_scorer", &contracts::LANDMARK_SCORER)?,
                 lopts.params,
                 p.timings.clone(),
             )))
@@ -283,34 +295,38 @@ impl FildFactory {
         let predictor = if model_wp {
             let md = m()?;
             let file = if lopts.waypoint { "fild_waypoint_predictor" } else { "fild_waypoint_predictor_rgbd" };
-            let model = md.load(file, "fild_waypoint_predictor")?;
+            let model = md.load(file, &contracts::FILD_WAYPOINT_PREDICTOR)?;
             if model.has_input("landmark") != lopts.waypoint {
                 return Err(opt_err("landmarks.waypoint", format!("{} {} a `landmark` input", md.path(file).display(), if lopts.waypoint { "lacks" } else { "has" })));
             }
             FildPredictor::Model {
-                rgb: md.encoder("dinov2", "dinov2", ViewInput::ImagenetRgb)?,
-                depth: md.encoder("depth_encoder", "depth_encoder", ViewInput::Depth)?,
+                rgb: md.encoder("dinov2", &enc::DINOV2, ViewInput::ImagenetRgb)?,
+                depth: md.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?,
                 model,
                 use_landmark: lopts.waypoint,
             }
         } else {
             FildPredictor::Other(std::mem::replace(&mut p.waypoints, Box::new(NoWaypoints)))
         };
-        p.waypoints = Box::new(FildWaypoints { landmarks: scorer.clone(), predictor });
+        let mut planner = None;
         if node_lm {
             let md = m()?;
-            let sc = scorer.clone().ok_or_else(|| AgentError::Failed("fild-nav: no landmark scorer".into()))?;
-            let inner = std::mem::replace(&mut p.nodes, Box::new(crate::agents::etpnav::stages::NoFeatures));
-            p.nodes = Box::new(FildNodeEncoder { inner, landmarks: sc });
             let rxr = if md.path("text_encoder_rxr").is_file() { Some(md.text("text_encoder_rxr", crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
-            p.planner = Box::new(FildPlanner {
-                planner: md.load("fild_planner", "fild_planner")?,
+            planner = Some(FildPlanner {
+                planner: md.load("fild_planner", &contracts::FILD_PLANNER)?,
                 text: md.text("text_encoder", crate::models::tokenize::R2R_MAX_TOKENS)?,
                 text_rxr: rxr,
                 timings: p.timings.clone(),
             });
         }
-        Ok(FildFactory { pipeline: Arc::new(p), landmarks: scorer, options: lopts })
+        p.waypoints = Box::new(FildWaypoints { landmarks: scorer.clone(), predictor });
+        if let Some(planner) = planner {
+            let sc = scorer.clone().ok_or_else(|| AgentError::Failed("fild-nav: no landmark scorer".into()))?;
+            let inner = std::mem::replace(&mut p.nodes, Box::new(crate::agents::etpnav::stages::NoFeatures));
+            p.nodes = Box::new(FildNodeEncoder { inner, landmarks: sc });
+            p.planner = Box::new(planner);
+        }
+        Ok(FildFactory { pipeline: Arc::new(p.into_pipeline()), landmarks: scorer, options: lopts })
     }
 }
 
@@ -331,7 +347,7 @@ impl AgentFactory for FildFactory {
         "fild-nav"
     }
     fn new_agent(&self) -> Result<Box<dyn Agent>, AgentError> {
-        Ok(Box::new(FildAgent { inner: EtpnavAgent { pipeline: self.pipeline.clone() }, landmarks: self.landmarks.clone() }))
+        Ok(Box::new(EtpnavAgent { pipeline: self.pipeline.clone() }))
     }
     fn stats(&self) -> serde_json::Value {
         let mut s = self.pipeline.stats();
@@ -349,29 +365,6 @@ impl AgentFactory for FildFactory {
             );
         }
         s
-    }
-}
-
-/// The backbone's episode loop with the episode's landmark state opened around it; the
-/// landmark trace (effective landmark and P_U per step) is added to the episode's trace.
-pub struct FildAgent {
-    pub inner: EtpnavAgent,
-    pub landmarks: Option<Arc<LandmarkScorer>>,
-}
-
-impl Agent for FildAgent {
-    fn run(&mut self, env: &mut ReplayEnv, ctx: &EpisodeContext) -> Result<serde_json::Value, AgentError> {
-        let key = episode_key(env);
-        if let Some(l) = &self.landmarks {
-            l.begin(key, ctx.episode)?;
-        }
-        let out = self.inner.run(env, ctx);
-        let hist = self.landmarks.as_ref().map(|l| l.end(key));
-        let mut out = out?;
-        if let (Some(h), Some(m)) = (hist, out.as_object_mut()) {
-            m.insert("landmarks".into(), serde_json::json!({ "names": ctx.episode.landmarks.iter().map(|l| &l.name).collect::<Vec<_>>(), "steps": h }));
-        }
-        Ok(out)
     }
 }
 

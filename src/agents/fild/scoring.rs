@@ -4,16 +4,15 @@
 //! panorama feature, Eq. 3 per view, E_l (`landmark_scorer` ONNX) for F_S and the scores of
 //! Eq. 4, and Eq. 5-6 for P_U and F_U per view.
 //!
-//! The backbone's stages are shared by all episodes and get no per-episode hook, so the state
-//! of each running episode is kept here keyed by the address of its `ReplayEnv` (unique among
-//! the episodes running at one time, and the same object the stages see through `StepCtx`);
-//! `FildAgent` opens the state before the episode loop and closes it after.
+//! The scorer (models, the per-run cache of phrase features) is shared by all episodes; each
+//! episode's tracker and trace live in that episode's `EpisodeState` (`LandmarkEpisode`),
+//! opened when the episode starts and dropped with it.
 
 use super::landmarks::{panorama_feature, CorrectedLandmarks, InstructionLandmarks, LandmarkParams, LandmarkTracker};
-use crate::agents::etpnav::observe::{model_err, Panorama, ViewEncoder};
 use crate::agents::etpnav::stages::StepCtx;
 use crate::agents::etpnav::{Stage, Timings};
-use crate::agents::AgentError;
+use crate::agents::perception::{model_err, Panorama, ViewEncoder};
+use crate::agents::{AgentError, EpisodeState};
 use crate::env::ReplayEnv;
 use crate::format::episodes::Episode;
 use crate::models::{FeatureCache, Model, Tensor, TextTokenizer};
@@ -29,10 +28,6 @@ fn err(e: impl std::fmt::Display) -> AgentError {
     AgentError::Failed(format!("fild-nav: {e}"))
 }
 
-/// The key of a running episode: its environment's address.
-pub fn episode_key(env: &ReplayEnv) -> usize {
-    env as *const ReplayEnv as usize
-}
 
 /// One planning step of the landmark scoring, for the trace.
 #[derive(Debug, Clone, Serialize)]
@@ -53,7 +48,8 @@ pub struct LandmarkStepTrace {
     pub p_la: Vec<f32>,
 }
 
-struct EpisodeState {
+/// One episode's landmark state (in its `EpisodeState`).
+pub struct LandmarkEpisode {
     tracker: LandmarkTracker,
     names: Vec<String>,
     instruction: Vec<f32>,
@@ -70,12 +66,11 @@ pub struct LandmarkScorer {
     pub params: LandmarkParams,
     pub timings: Arc<Timings>,
     text_cache: Mutex<HashMap<String, Arc<Vec<f32>>>>,
-    states: Mutex<HashMap<usize, EpisodeState>>,
 }
 
 impl LandmarkScorer {
     pub fn new(clip_image: Arc<ViewEncoder>, clip_text: Arc<Model>, tokenizer: Arc<TextTokenizer>, scorer: Arc<Model>, params: LandmarkParams, timings: Arc<Timings>) -> Self {
-        LandmarkScorer { clip_image, clip_text, tokenizer, scorer, params, timings, text_cache: Mutex::new(HashMap::new()), states: Mutex::new(HashMap::new()) }
+        LandmarkScorer { clip_image, clip_text, tokenizer, scorer, params, timings, text_cache: Mutex::new(HashMap::new()) }
     }
 
     /// CLIP text feature of one phrase. One phrase per call (batch 1), so a phrase's feature
@@ -116,54 +111,39 @@ impl LandmarkScorer {
         Ok((InstructionLandmarks::new(CLIP_DIM, primary, co, &self.params).map_err(err)?, names))
     }
 
-    /// Start an episode's state (replacing any left under the same key).
-    pub fn begin(&self, key: usize, episode: &Episode) -> Result<(), AgentError> {
+    /// Open an episode's landmark state (replacing any left in `state`).
+    pub fn begin(&self, state: &mut EpisodeState, episode: &Episode) -> Result<(), AgentError> {
         let t0 = Instant::now();
         let (lm, names) = self.instruction_landmarks(episode)?;
         let instruction = self.text_feature(&episode.instruction.instruction_text)?.to_vec();
         let tracker = LandmarkTracker::new(lm, &self.params).map_err(err)?;
         self.timings.add(Stage::Text, t0.elapsed());
-        let st = EpisodeState { tracker, names, instruction, current: None, history: Vec::new() };
-        self.states.lock().map_err(|_| err("landmark states poisoned"))?.insert(key, st);
+        state.insert(LandmarkEpisode { tracker, names, instruction, current: None, history: Vec::new() });
         Ok(())
     }
 
-    /// End an episode: its per-step trace.
-    pub fn end(&self, key: usize) -> Vec<LandmarkStepTrace> {
-        self.states.lock().ok().and_then(|mut s| s.remove(&key)).map(|s| s.history).unwrap_or_default()
-    }
-
-    /// Carry an episode's state over to another environment (a runner that places the agent
-    /// with a fresh `ReplayEnv` at each position of one episode).
-    pub fn move_state(&self, from: usize, to: usize) {
-        if from == to {
-            return;
-        }
-        if let Ok(mut s) = self.states.lock() {
-            if let Some(st) = s.remove(&from) {
-                s.insert(to, st);
-            }
-        }
+    /// Close an episode's landmark state: its per-step trace.
+    pub fn end(&self, state: &mut EpisodeState) -> Vec<LandmarkStepTrace> {
+        state.remove::<LandmarkEpisode>().map(|s| s.history).unwrap_or_default()
     }
 
     /// F_U of the episode's latest step (clockwise views), if a step ran.
-    pub fn current(&self, key: usize) -> Option<Arc<CorrectedLandmarks>> {
-        self.states.lock().ok()?.get(&key)?.current.clone()
+    pub fn current(&self, state: &EpisodeState) -> Option<Arc<CorrectedLandmarks>> {
+        state.get::<LandmarkEpisode>()?.current.clone()
     }
 
     /// The effective landmark index of a running episode.
-    pub fn effective(&self, key: usize) -> Option<usize> {
-        self.states.lock().ok()?.get(&key)?.tracker.effective()
+    pub fn effective(&self, state: &EpisodeState) -> Option<usize> {
+        state.get::<LandmarkEpisode>()?.tracker.effective()
     }
 
     /// One planning step: Eq. 2 advances the tracker, then Eq. 3-6 on this panorama.
     pub fn step(&self, step: &mut StepCtx, episode: &Episode) -> Result<Arc<CorrectedLandmarks>, AgentError> {
-        self.step_on(step.env, step.pano, step.cache, episode)
+        self.step_on(step.episode, step.env, step.pano, step.cache, episode)
     }
 
     /// [`LandmarkScorer::step`] for a caller that holds the pieces of a step, not a `StepCtx`.
-    pub fn step_on(&self, env: &ReplayEnv, pano: &mut Panorama, cache: &FeatureCache, episode: &Episode) -> Result<Arc<CorrectedLandmarks>, AgentError> {
-        let key = episode_key(env);
+    pub fn step_on(&self, state: &mut EpisodeState, env: &ReplayEnv, pano: &mut Panorama, cache: &FeatureCache, episode: &Episode) -> Result<Arc<CorrectedLandmarks>, AgentError> {
         let t0 = Instant::now();
         let views = pano.features(env, &self.clip_image, cache)?;
         self.timings.add(Stage::Encoders, t0.elapsed());
@@ -176,30 +156,18 @@ impl LandmarkScorer {
             }
             flat.extend_from_slice(d);
         }
-        let taken = self.states.lock().map_err(|_| err("landmark states poisoned"))?.remove(&key);
-        let mut st = match taken {
-            Some(s) => s,
-            None => {
-                // a caller that did not open the episode (a stage used on its own)
-                self.begin(key, episode)?;
-                self.states.lock().map_err(|_| err("landmark states poisoned"))?.remove(&key).ok_or_else(|| err("landmark state lost"))?
-            }
-        };
-        let result = self.score(&mut st, &flat);
-        let out = match result {
-            Ok(c) => {
-                let c = Arc::new(c);
-                st.current = Some(c.clone());
-                Ok(c)
-            }
-            Err(e) => Err(e),
-        };
-        self.states.lock().map_err(|_| err("landmark states poisoned"))?.insert(key, st);
+        // a caller that did not open the episode (a stage used on its own)
+        if state.get::<LandmarkEpisode>().is_none() {
+            self.begin(state, episode)?;
+        }
+        let st = state.get_mut::<LandmarkEpisode>().ok_or_else(|| err("landmark state lost"))?;
+        let c = Arc::new(self.score(st, &flat)?);
+        st.current = Some(c.clone());
         self.timings.add(Stage::Waypoints, t1.elapsed());
-        out
+        Ok(c)
     }
 
-    fn score(&self, st: &mut EpisodeState, views: &[f32]) -> Result<CorrectedLandmarks, AgentError> {
+    fn score(&self, st: &mut LandmarkEpisode, views: &[f32]) -> Result<CorrectedLandmarks, AgentError> {
         let f_o = panorama_feature(views, CLIP_DIM).map_err(err)?;
         let tr = st.tracker.observe(&f_o).map_err(err)?;
         let probs = st.tracker.view_probabilities(views).map_err(err)?;

@@ -17,10 +17,14 @@
 //! Ablations (`fusion`, `semantic_pool`) pick the fusion file; the learned weights are inside
 //! it, the Rust side only decides which feature maps to feed (`none` gets no semantic map).
 
-use super::etpnav::observe::{model_err, ViewEncoder, ViewInput};
+pub mod contracts;
+
 use super::etpnav::stages::{angle_feature, NodeEncoderStage, StepCtx};
 use super::etpnav::waypoints::{cw_to_cc, Waypoint, NUM_VIEWS};
-use super::etpnav::{EtpnavAgent, EtpnavFactory, ModelDir, Pipeline, Stage};
+use super::etpnav::{Backbone, EtpnavAgent, Pipeline, Stage};
+use super::options::{opt_err, Options};
+use super::perception::{contracts as enc, model_err, ViewEncoder, ViewInput};
+use super::registry::{AgentSpec, OptionSpec};
 use super::{Agent, AgentError, AgentFactory, BuildContext};
 use crate::models::{Feature, Model, Tensor};
 use std::f64::consts::TAU;
@@ -28,7 +32,19 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// MV-Topo's own options; the rest go to the backbone.
-pub const OPTION_KEYS: [&str; 3] = ["fusion", "semantic_pool", "fusion_model"];
+pub const OPTIONS: &[OptionSpec] = &[
+    OptionSpec { key: "fusion", default: "\"late\"", about: "\"none\" (RGB and depth), \"early\" or \"late\" fusion of the semantic features (Table II)" },
+    OptionSpec { key: "semantic_pool", default: "\"max\"", about: "\"max\" or \"avg\" pooling of the semantic map (Table III)" },
+    OptionSpec { key: "fusion_model", default: "by fusion and pool", about: "the fusion model's file stem" },
+];
+
+pub const AGENT: AgentSpec = AgentSpec {
+    name: "mv-topo",
+    about: "MV-Topo: CLIP RGB, DD-PPO depth and semantic-segmentation features fused per view (Eq. 1-3) on the ETPNav backbone",
+    options: &[OPTIONS, super::etpnav::OPTIONS],
+    contracts: &[contracts::CONTRACTS, super::etpnav::contracts::CONTRACTS],
+    build: |o, ctx| Ok(Box::new(MvTopoFactory::from_options(o, ctx)?)),
+};
 
 /// Which fusion of Table II / pooling of Table III.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,17 +75,6 @@ pub fn fusion_variant(fusion: Fusion, pool: SemanticPool) -> Result<(&'static st
     }
 }
 
-fn opt_err(key: &str, reason: impl Into<String>) -> AgentError {
-    AgentError::Option { key: key.into(), reason: reason.into() }
-}
-
-fn str_opt<'a>(o: &'a toml::Table, key: &str, default: &'a str) -> Result<&'a str, AgentError> {
-    match o.get(key) {
-        None => Ok(default),
-        Some(toml::Value::String(s)) => Ok(s),
-        Some(v) => Err(opt_err(key, format!("expected a string, got {v}"))),
-    }
-}
 
 /// The fused node encoder.
 pub struct MvTopoNodeEncoder {
@@ -182,35 +187,20 @@ pub struct MvTopoFactory {
 
 impl MvTopoFactory {
     pub fn from_options(options: &toml::Table, ctx: &BuildContext) -> Result<Self, AgentError> {
-        let fusion = match str_opt(options, "fusion", "late")? {
+        let o = Options::new(options);
+        let fusion = match o.choice("fusion", &["none", "early", "late"], "late")? {
             "none" => Fusion::None,
             "early" => Fusion::Early,
-            "late" => Fusion::Late,
-            other => return Err(opt_err("fusion", format!("`{other}`: expected \"none\", \"early\" or \"late\""))),
+            _ => Fusion::Late,
         };
-        let pool = match str_opt(options, "semantic_pool", "max")? {
-            "max" => SemanticPool::Max,
-            "avg" => SemanticPool::Avg,
-            other => return Err(opt_err("semantic_pool", format!("`{other}`: expected \"avg\" or \"max\""))),
-        };
+        let pool = if o.choice("semantic_pool", &["max", "avg"], "max")? == "avg" { SemanticPool::Avg } else { SemanticPool::Max };
         let (default_file, want_variant) = fusion_variant(fusion, pool)?;
-        let file = str_opt(options, "fusion_model", default_file)?.to_string();
-        let mut rest = options.clone();
-        for k in OPTION_KEYS {
-            rest.remove(k);
-        }
-        let base = EtpnavFactory::from_options(&rest, ctx).map_err(|e| match e {
-            AgentError::Option { key, reason } if reason.contains("has no such option") => {
-                AgentError::Option { key, reason: format!("agent `mv-topo` has no such option (its own: {}; the backbone's: {})", OPTION_KEYS.join(", "), super::etpnav::OPTION_KEYS.join(", ")) }
-            }
-            e => e,
-        })?;
-        let mut pipeline = Arc::try_unwrap(base.pipeline).map_err(|_| AgentError::Failed("mv-topo: backbone pipeline is shared".into()))?;
+        let file = o.str("fusion_model", default_file)?.to_string();
+        let mut backbone = Backbone::from_options(&o.without(&["fusion", "semantic_pool", "fusion_model"]), ctx)?;
         let mut fusion_model = None;
-        if pipeline.planner.needs_features() {
-            let dir = pipeline.models_dir.clone().ok_or_else(|| AgentError::Failed("mv-topo: no model folder".into()))?;
-            let md = ModelDir::open(&dir, ctx)?;
-            let fusion_m = md.load(&file, "mvtopo_fusion")?;
+        if backbone.planner.needs_features() {
+            let md = backbone.models.as_ref().ok_or_else(|| AgentError::Failed("mv-topo: no model folder".into()))?;
+            let fusion_m = md.load(&file, &contracts::MVTOPO_FUSION)?;
             let declared = fusion_m.meta("vln.variant").map(str::to_string);
             if let Some(v) = &declared {
                 if v != want_variant {
@@ -221,18 +211,18 @@ impl MvTopoFactory {
             if takes_semantic == (fusion == Fusion::None) {
                 return Err(opt_err("fusion", format!("{} {} a `semantic` input, which fusion = \"{}\" {}", md.path(&file).display(), if takes_semantic { "has" } else { "lacks" }, fusion_name(fusion), if takes_semantic { "does not feed" } else { "needs" })));
             }
-            let semantic = if takes_semantic { Some(md.encoder("semantic_encoder", "semantic_encoder", ViewInput::ImagenetRgb)?) } else { None };
-            pipeline.nodes = Box::new(MvTopoNodeEncoder {
-                rgb: md.encoder("clip_image", "clip_image", ViewInput::ClipRgb)?,
-                depth: md.encoder("depth_encoder", "depth_encoder", ViewInput::Depth)?,
+            let semantic = if takes_semantic { Some(md.encoder("semantic_encoder", &enc::SEMANTIC_ENCODER, ViewInput::ImagenetRgb)?) } else { None };
+            backbone.nodes = Box::new(MvTopoNodeEncoder {
+                rgb: md.encoder("clip_image", &enc::CLIP_IMAGE, ViewInput::ClipRgb)?,
+                depth: md.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?,
                 semantic,
                 fusion: fusion_m,
-                panorama: md.load("mvtopo_panorama_encoder", "mvtopo_panorama_encoder")?,
+                panorama: md.load("mvtopo_panorama_encoder", &contracts::MVTOPO_PANORAMA_ENCODER)?,
                 label: format!("mvtopo_{}_{}", fusion_name(fusion), if fusion == Fusion::None { "-" } else { pool_name(pool) }),
             });
             fusion_model = Some((file, declared));
         }
-        Ok(MvTopoFactory { pipeline: Arc::new(pipeline), fusion, semantic_pool: pool, fusion_model })
+        Ok(MvTopoFactory { pipeline: Arc::new(backbone.into_pipeline()), fusion, semantic_pool: pool, fusion_model })
     }
 }
 

@@ -6,7 +6,7 @@
 //! bucket heading - i x 30 degrees. Encoders see the views through `FeatureCache::get_or_compute`:
 //! only missing views are rendered, all misses of a call go through one model call.
 
-use super::waypoints::NUM_VIEWS;
+use super::NUM_VIEWS;
 use crate::agents::AgentError;
 use crate::env::ReplayEnv;
 use crate::format::cubemap::Channels;
@@ -38,7 +38,7 @@ pub struct ViewEncoder {
 }
 
 pub fn model_err(e: ModelError) -> AgentError {
-    AgentError::Failed(format!("etpnav: {e}"))
+    AgentError::Model(e)
 }
 
 /// The panorama the agent sees at one planning step.

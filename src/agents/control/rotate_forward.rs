@@ -1,10 +1,41 @@
-//! Low-level control (`single_step_control`, `turn`, `multi_step_control` of ETPNav's
-//! vlnce_baselines/common/environments.py): every action goes through the replay environment.
+//! ETPNav's low-level control (`single_step_control`, `turn`, `multi_step_control` of
+//! vlnce_baselines/common/environments.py): turn toward the target, then forward steps, with
+//! the tryout manoeuvre on a collision when the profile does not slide.
 
+use super::{Controller, EpisodeController};
+use crate::agents::{AgentError, EpisodeContext};
 use crate::env::{Action, ReplayEnv};
 use crate::geometry::Point3;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::f64::consts::{PI, TAU};
+
+/// `controller = "rotate-forward"`.
+pub struct RotateForward {
+    /// None: when the profile does not allow sliding (ETPNav's `tryout and not ALLOW_SLIDING`).
+    pub tryout: Option<bool>,
+}
+
+impl Controller for RotateForward {
+    fn name(&self) -> &str {
+        "rotate-forward"
+    }
+    fn start(&self, env: &ReplayEnv, ctx: &EpisodeContext) -> Result<Box<dyn EpisodeController>, AgentError> {
+        // The tryout's side is ETPNav's random.choice: drawn from the episode's seeded rng.
+        Ok(Box::new(EpisodeRotateForward { tryout: self.tryout.unwrap_or(!env.profile().allow_sliding), rng: ChaCha8Rng::seed_from_u64(ctx.seed) }))
+    }
+}
+
+struct EpisodeRotateForward {
+    tryout: bool,
+    rng: ChaCha8Rng,
+}
+
+impl EpisodeController for EpisodeRotateForward {
+    fn go_to(&mut self, env: &mut ReplayEnv, target: Point3) -> Result<usize, AgentError> {
+        Ok(single_step_control(env, target, self.tryout, &mut self.rng))
+    }
+}
 
 /// `calculate_vp_rel_pos`: counter-clockwise heading of `to` seen from `from` relative to
 /// `base`, in [0, 2 pi), and the horizontal distance.
