@@ -297,6 +297,15 @@ pub enum ModelsCommand {
         #[arg(long)]
         ort_library: Option<PathBuf>,
     },
+    /// Check every file of a model folder against its manifest of digests (the committed
+    /// models/trained), or write the manifest.
+    Verify {
+        #[arg(default_value = "models/trained")]
+        dir: PathBuf,
+        /// Write the manifest instead of checking it.
+        #[arg(long)]
+        write: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]

@@ -46,24 +46,49 @@ pub fn digest_file(path: &Path) -> Result<FileDigest, FormatError> {
     Ok(FileDigest { sha256: format!("{:x}", Sha256::digest(&bytes)), bytes: bytes.len() as u64 })
 }
 
+/// Which files under a directory its manifest covers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Selection {
+    /// The `.mcap` captures and episodes files (`episodes/`: the rest is committed text).
+    Captures,
+    /// Every file but the manifest itself, symlinks by what they point at (`models/trained/`).
+    All,
+}
+
+impl Selection {
+    fn covers(self, rel: &str) -> bool {
+        match self {
+            Selection::Captures => rel.ends_with(".mcap"),
+            Selection::All => rel != MANIFEST_FILE,
+        }
+    }
+}
+
 /// All `.mcap` files below `dir`, relative, sorted.
 pub fn data_files(dir: &Path) -> Result<Vec<String>, FormatError> {
-    fn walk(root: &Path, dir: &Path, out: &mut Vec<String>) -> Result<(), FormatError> {
+    files_under(dir, Selection::Captures)
+}
+
+/// The files below `dir` that `selection` covers, relative, sorted.
+pub fn files_under(dir: &Path, selection: Selection) -> Result<Vec<String>, FormatError> {
+    fn walk(root: &Path, dir: &Path, selection: Selection, out: &mut Vec<String>) -> Result<(), FormatError> {
         let rd = std::fs::read_dir(dir).map_err(|source| FormatError::Io { path: dir.to_path_buf(), source })?;
         for entry in rd {
             let entry = entry.map_err(|source| FormatError::Io { path: dir.to_path_buf(), source })?;
             let p = entry.path();
             if p.is_dir() {
-                walk(root, &p, out)?;
-            } else if p.extension().is_some_and(|e| e == "mcap") {
+                walk(root, &p, selection, out)?;
+            } else {
                 let rel = p.strip_prefix(root).unwrap_or(&p).to_string_lossy().replace('\\', "/");
-                out.push(rel);
+                if selection.covers(&rel) {
+                    out.push(rel);
+                }
             }
         }
         Ok(())
     }
     let mut out = Vec::new();
-    walk(dir, dir, &mut out)?;
+    walk(dir, dir, selection, &mut out)?;
     out.sort();
     Ok(out)
 }
@@ -73,9 +98,9 @@ impl Manifest {
         dir.join(MANIFEST_FILE)
     }
 
-    pub fn build(dir: &Path) -> Result<Self, FormatError> {
+    pub fn build(dir: &Path, selection: Selection) -> Result<Self, FormatError> {
         let mut files = BTreeMap::new();
-        for rel in data_files(dir)? {
+        for rel in files_under(dir, selection)? {
             files.insert(rel.clone(), digest_file(&dir.join(&rel))?);
         }
         Ok(Self { files })
@@ -94,7 +119,7 @@ impl Manifest {
     }
 
     /// Compare with the files under `dir`.
-    pub fn check(&self, dir: &Path) -> Result<Vec<Mismatch>, FormatError> {
+    pub fn check(&self, dir: &Path, selection: Selection) -> Result<Vec<Mismatch>, FormatError> {
         let mut out = Vec::new();
         for (rel, want) in &self.files {
             let p = dir.join(rel);
@@ -107,11 +132,44 @@ impl Manifest {
                 out.push(Mismatch::Differs { file: rel.clone(), expected: want.sha256.clone(), actual: got.sha256 });
             }
         }
-        for rel in data_files(dir)? {
+        for rel in files_under(dir, selection)? {
             if !self.files.contains_key(&rel) {
                 out.push(Mismatch::Unlisted(rel));
             }
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn all_files_are_covered_links_by_their_target_and_every_change_is_named() {
+        let t = tempfile::tempdir().unwrap();
+        let d = t.path();
+        std::fs::create_dir_all(d.join("shared")).unwrap();
+        std::fs::create_dir_all(d.join("etpnav")).unwrap();
+        std::fs::write(d.join("shared/clip.onnx"), b"weights").unwrap();
+        std::fs::write(d.join("etpnav/planner.onnx"), b"planner").unwrap();
+        std::os::unix::fs::symlink("../shared/clip.onnx", d.join("etpnav/clip.onnx")).unwrap();
+        let m = Manifest::build(d, Selection::All).unwrap();
+        assert_eq!(m.files.keys().collect::<Vec<_>>(), ["etpnav/clip.onnx", "etpnav/planner.onnx", "shared/clip.onnx"]);
+        assert_eq!(m.files["etpnav/clip.onnx"], m.files["shared/clip.onnx"]);
+        // Captures-only manifests ignore the same folder's files.
+        assert!(Manifest::build(d, Selection::Captures).unwrap().files.is_empty());
+        m.save(d).unwrap();
+        assert_eq!(Manifest::load(d).unwrap().check(d, Selection::All).unwrap(), vec![]);
+        // A changed target shows through its link too; an added file is unlisted; a removed one missing.
+        std::fs::write(d.join("shared/clip.onnx"), b"other weights").unwrap();
+        std::fs::write(d.join("shared/extra.json"), b"{}").unwrap();
+        std::fs::remove_file(d.join("etpnav/planner.onnx")).unwrap();
+        let bad: Vec<String> = m.check(d, Selection::All).unwrap().iter().map(|x| x.to_string()).collect();
+        assert_eq!(bad.len(), 4, "{bad:?}");
+        assert!(bad[0].starts_with("etpnav/clip.onnx: sha256"), "{bad:?}");
+        assert_eq!(bad[1], "etpnav/planner.onnx: listed in the manifest but missing");
+        assert!(bad[2].starts_with("shared/clip.onnx: sha256"), "{bad:?}");
+        assert_eq!(bad[3], "shared/extra.json: not in the manifest");
     }
 }
