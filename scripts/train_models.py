@@ -71,6 +71,10 @@ STEP_FILES = [("{train}/r2r-ce/train.mcap", "r2r-ce-train"),
               ("episodes/r2r-ce/val_seen.mcap", "r2r-ce-val_seen")]
 
 
+def dataset_file(dataset):
+    return next(f for f, d in STEP_FILES if d == dataset)
+
+
 def rel(p):
     """A path as the commands show it: relative to the repository root when inside it."""
     p = Path(p)
@@ -158,6 +162,8 @@ class Data:
             prefix = f"{dataset}-{rnd}"
             episodes = Path(episodes.format(train=self.episodes)) if "{train}" in episodes else episodes
             args = ["train-data", "steps", "--episodes", episodes, "--models", models]
+            if self.a.step_sample and "{train}" in dataset_file(dataset):
+                args += ["--sample", self.a.step_sample]
             args += ["--policy", "oracle", "--waypoint-features"] if rnd == 0 else ["--policy", "dagger", "--beta", self.a.beta]
             self.run(f"steps.{prefix}", args + ["--prefix", prefix, "--out", out], out, prefix)
 
@@ -265,6 +271,12 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, nargs="+", help="planner: train on these DAgger rounds only (default all)")
     ap.add_argument("--warm-start", action="store_true", help="planner: start every set from its chosen checkpoint")
     ap.add_argument("--sets", nargs="+", choices=list(M.PLANNER_SETS), help="planner: only these sets")
+    ap.add_argument("--step-sample", type=int, default=None, metavar="N",
+                    help="all: record the planner steps of N episodes of each synthetic training file, spread "
+                         "evenly over its scenes (default: every episode)")
+    ap.add_argument("--from", dest="start", choices=["encoders", "waypoints", "steps"], default="encoders",
+                    help="all: begin at this stage, using the checkpoints and exports of the earlier ones "
+                         "from a previous run")
     ap.add_argument("--dagger", type=int, default=1, help="all: DAgger rounds after round 0 (default 1)")
     ap.add_argument("--beta", type=float, default=0.5, help="all: DAgger's probability of executing the oracle's choice")
     ap.add_argument("--no-export", action="store_true")
@@ -329,10 +341,12 @@ def main(argv=None):
             if live:
                 data.synth()
                 data.views()
-            train("encoders")
-            if live:
-                data.waypoints()
-            train("waypoints")
+            if a.start == "encoders":
+                train("encoders")
+            if a.start in ("encoders", "waypoints"):
+                if live:
+                    data.waypoints()
+                train("waypoints")
             if live:
                 if not a.no_export:
                     summary.append(("export placeholders", export_placeholders(a, cfg), "untrained ETPNav planner set"))

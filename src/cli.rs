@@ -117,8 +117,12 @@ pub enum TrainDataCommand {
         /// DAgger: probability that a step executes the oracle's decision.
         #[arg(long, default_value_t = 0.5)]
         beta: f64,
+        /// The first N episodes of the file.
         #[arg(long)]
         limit: Option<usize>,
+        /// N episodes spread evenly over the file (every scene keeps its share).
+        #[arg(long)]
+        sample: Option<usize>,
         #[arg(long, default_value_t = 400)]
         per_shard: usize,
         #[arg(long, default_value_t = 0)]

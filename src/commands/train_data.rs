@@ -19,7 +19,7 @@ pub fn train_data(cmd: TrainDataCommand) -> anyhow::Result<ExitStatus> {
             let (shards, n) = write_waypoints(&plan, &scenes, &out, &WaypointsOptions { models, splits, per_scene, per_shard, seed, prefix, threads })?;
             outln!("train-data waypoints: {n} panoramas in {shards} shards under {} in {:.1} s", out.display(), start.elapsed().as_secs_f64());
         }
-        TrainDataCommand::Steps { episodes, scenes, models, policy, beta, limit, per_shard, seed, stop_distance, waypoint_features, prefix, out, threads } => {
+        TrainDataCommand::Steps { episodes, scenes, models, policy, beta, limit, sample, per_shard, seed, stop_distance, waypoint_features, prefix, out, threads } => {
             let threads = super::init_threads(threads)?;
             let policy = match policy.as_str() {
                 "oracle" => Policy::Oracle,
@@ -28,7 +28,7 @@ pub fn train_data(cmd: TrainDataCommand) -> anyhow::Result<ExitStatus> {
                 other => return Err(UsageError(format!("--policy `{other}`: expected oracle or dagger")).into()),
             };
             let start = std::time::Instant::now();
-            let opts = StepsOptions { models, policy, limit, per_shard, prefix, seed, threads, stop_distance, waypoint_features };
+            let opts = StepsOptions { models, policy, limit, sample, per_shard, prefix, seed, threads, stop_distance, waypoint_features };
             let (shards, eps, steps) = write_steps(&episodes, scenes.as_deref(), &out, &opts)?;
             outln!("train-data steps: {eps} episodes, {steps} planning steps in {shards} shards under {} in {:.1} s", out.display(), start.elapsed().as_secs_f64());
         }

@@ -62,6 +62,9 @@ pub struct StepsOptions {
     pub models: PathBuf,
     pub policy: Policy,
     pub limit: Option<usize>,
+    /// At most this many episodes, spread evenly over the file (episodes files are grouped by
+    /// scene, so this keeps every scene's share where `limit` keeps the first scenes).
+    pub sample: Option<usize>,
     pub per_shard: usize,
     pub prefix: String,
     pub seed: u64,
@@ -420,12 +423,25 @@ fn write_shard(path: &Path, eps: &[EpisodeRecord], pad_id: i32) -> Result<usize,
     Ok(s)
 }
 
+/// `n` of `items` at evenly spaced positions (all of them when `n` is None or not smaller).
+fn spread<T>(items: Vec<T>, n: Option<usize>) -> Vec<T> {
+    match n {
+        Some(n) if n < items.len() => {
+            let len = items.len();
+            let keep: std::collections::BTreeSet<usize> = (0..n).map(|i| i * len / n).collect();
+            items.into_iter().enumerate().filter(|(i, _)| keep.contains(i)).map(|(_, x)| x).collect()
+        }
+        _ => items,
+    }
+}
+
 /// Record the steps of an episodes file; returns (shards, episodes, steps).
 pub fn write_steps(episodes_path: &Path, scenes: Option<&Path>, out: &Path, opts: &StepsOptions) -> Result<(usize, usize, usize), TrainDataError> {
     let set = EpisodeSet::read(episodes_path)?;
     let scenes_dir = scenes.map(Path::to_path_buf).unwrap_or_else(|| default_scenes_dir(episodes_path));
     let (pipeline, rec, _ctx) = build(opts).map_err(|e| TrainDataError::Plan { path: opts.models.clone(), reason: e.to_string() })?;
     let episodes: Vec<&Episode> = set.episodes.iter().take(opts.limit.unwrap_or(usize::MAX)).collect();
+    let episodes = spread(episodes, opts.sample);
     let mut captures: BTreeMap<String, SceneCapture> = BTreeMap::new();
     for ep in &episodes {
         if !captures.contains_key(&ep.scene_id) {
@@ -456,4 +472,22 @@ pub fn write_steps(episodes_path: &Path, scenes: Option<&Path>, out: &Path, opts
         shards += 1;
     }
     Ok((shards, n_eps, n_steps))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::spread;
+
+    #[test]
+    fn spread_keeps_evenly_spaced_items_in_order() {
+        let v: Vec<usize> = (0..4000).collect();
+        let s = spread(v.clone(), Some(1000));
+        assert_eq!(s.len(), 1000);
+        assert_eq!(&s[..3], &[0, 4, 8]);
+        // every block of 100 (one scene of the training split) keeps its 25
+        assert!((0..40).all(|b| s.iter().filter(|&&x| x / 100 == b).count() == 25));
+        assert_eq!(spread(v.clone(), Some(5000)), v);
+        assert_eq!(spread(v.clone(), None), v);
+        assert_eq!(spread(vec![1, 2, 3], Some(2)), vec![1, 2]);
+    }
 }
