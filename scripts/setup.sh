@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Prepare a fresh machine for `vln`: the Python venv (the PyPI onnxruntime wheel carries
 # libonnxruntime.so; the test helpers need mcap, fastdtw, onnx, numpy), the release binary,
-# the ONNX models, and the scene captures (regenerated with `vln synth`, checked against the
-# committed manifest of digests). Every step is skipped when its output is already current.
+# the ONNX stand-in models, a check of the committed trained models, and the scene captures
+# (regenerated with `vln synth`, checked against the committed manifest of digests). Every
+# step is skipped when its output is already current.
 #
 #   bash scripts/setup.sh                      # everything the main run and the tests need
 #   VLN_REFERENCE_MODELS=1 bash scripts/setup.sh   # also the full-size models (~2 GB, benchmarks)
@@ -32,6 +33,9 @@ step "ONNX models (tiny, synthetic$( [ "${VLN_REFERENCE_MODELS:-0}" = 1 ] && ech
 if [ "${VLN_REFERENCE_MODELS:-0}" = 1 ]; then
   .venv/bin/python scripts/build_models.py --size reference
 fi
+
+step "trained models (models/trained: committed, checked against their manifest of digests)"
+$VLN models verify models/trained
 
 step "scene captures"
 # The episodes files are committed; the captures (tens of MB) are rebuilt deterministically.

@@ -387,3 +387,25 @@ fn check_dir_reports_every_model() {
     assert!(render_table(&broken).contains("FAIL"));
 }
 
+
+/// The committed trained sets: every committed config that uses one builds its agent on it and
+/// runs each of its models (`vln models check --config`), and the tree matches its manifest.
+#[test]
+fn committed_configs_run_on_the_committed_trained_models() {
+    let root = repo_root();
+    let (code, out, err) = crate::support::vln(&["models", "verify", "models/trained"]);
+    assert_eq!(code, 0, "models/trained does not match its manifest:\n{out}{err}");
+    let mut checked = Vec::new();
+    for entry in std::fs::read_dir(root.join("configs")).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let Some(dir) = text.lines().find_map(|l| l.trim().strip_prefix("models = \"models/trained/")).map(|r| r.trim_end_matches('"').to_string()) else {
+            continue;
+        };
+        let (code, out, err) = crate::support::vln(&["models", "check", &format!("models/trained/{dir}"), "--config", path.to_str().unwrap()]);
+        assert_eq!(code, 0, "{}: {out}{err}", path.display());
+        checked.push(path.file_name().unwrap().to_string_lossy().to_string());
+    }
+    checked.sort();
+    assert_eq!(checked, ["etpnav_r2r.toml", "etpnav_rxr.toml", "fild.toml", "mv_topo.toml"]);
+}
