@@ -306,7 +306,7 @@ name = "oracle"
         let e = c.with_overrides(Some(2), Some(Path::new("out")), Some(5)).unwrap();
         assert_eq!((e.runtime.threads, e.episodes.limit, e.output.dir.as_path()), (2, Some(5), Path::new("out")));
         let text = toml::to_string(&e).unwrap();
-        assert_eq!(EvalConfig::parse(&text, Path::new("x")).unwrap(), e);
+        assert_eq!(EvalConfig::parse(&text, Path::new("t.toml")).unwrap(), e);
     }
 
     #[test]
