@@ -317,7 +317,7 @@ pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathB
         name: cfg.name.clone(),
         agent: pred.agent.clone(),
         stage: pred.stage().name().to_string(),
-        models: pred.pipeline.models_dir.as_ref().map(|p| p.display().to_string()),
+        models: pred.pipeline.models.as_ref().map(|m| m.dir.display().to_string()),
         data_sources: sets.iter().map(|(_, s)| s.info.source.clone()).collect(),
         targets: format!("navigation-graph viewpoints visible in a straight free line at {TARGET_MIN}-{TARGET_MAX} m, the farthest per 3-degree sector"),
         rows,

@@ -13,7 +13,7 @@
 //! 6. low-level control (`agents::control`: ETPNav's rotate-then-forward with tryout, or the
 //!    geodesic follower).
 //!
-//! Variants (MV-Topo, FILD-Nav) start from the backbone's parts ([`Backbone`]), replace the
+//! Variants (MV-Topo, FILD-Nav) start from the backbone's parts ([`Pipeline::from_options`]), replace the
 //! stages they change, and run the same episode loop ([`EtpnavAgent`]). Per-episode state
 //! lives in the episode's [`EpisodeState`], which the loop creates at reset.
 
@@ -131,21 +131,8 @@ pub const AGENT: AgentSpec = AgentSpec {
     build: |o, ctx| Ok(Box::new(EtpnavFactory::from_options(o, ctx)?)),
 };
 
-/// The backbone as its options give it: the stages, the controller and what they share. A
-/// variant replaces the stages it changes, then calls [`Backbone::into_pipeline`].
-pub struct Backbone {
-    pub waypoints: Box<dyn WaypointStage>,
-    pub nodes: Box<dyn NodeEncoderStage>,
-    pub planner: Box<dyn PlannerStage>,
-    pub controller: Box<dyn Controller>,
-    pub cache: FeatureCache,
-    pub timings: Arc<Timings>,
-    pub options: PipelineOptions,
-    /// The model folder, when a stage uses models.
-    pub models: Option<ModelDir>,
-}
-
-/// The stages of one run, shared by all episodes.
+/// The stages of one run, shared by all episodes: the backbone as its options give it
+/// ([`Pipeline::from_options`]); a variant (MV-Topo, FILD-Nav) replaces the stages it changes.
 pub struct Pipeline {
     pub waypoints: Box<dyn WaypointStage>,
     pub nodes: Box<dyn NodeEncoderStage>,
@@ -154,7 +141,8 @@ pub struct Pipeline {
     pub cache: FeatureCache,
     pub timings: Arc<Timings>,
     pub options: PipelineOptions,
-    pub models_dir: Option<PathBuf>,
+    /// The model folder, when a stage uses models (a variant loads its own modules from it).
+    pub models: Option<ModelDir>,
 }
 
 impl Pipeline {
@@ -165,7 +153,7 @@ impl Pipeline {
             "planner": self.planner.name(),
             "node_encoder": self.nodes.name(),
             "controller": self.controller.name(),
-            "models": self.models_dir.as_ref().map(|p| p.display().to_string()),
+            "models": self.models.as_ref().map(|m| m.dir.display().to_string()),
             "feature_cache": {
                 "enabled": self.cache.enabled(),
                 "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate(),
@@ -175,7 +163,7 @@ impl Pipeline {
     }
 }
 
-impl Backbone {
+impl Pipeline {
     pub fn from_options(options: &toml::Table, ctx: &BuildContext) -> Result<Self, AgentError> {
         let o = Options::new(options);
         let wp = o.choice("waypoints", &["model", "oracle"], "model")?;
@@ -225,7 +213,7 @@ impl Backbone {
         } else {
             (Box::new(NoFeatures), Box::new(OraclePlanner { stop_distance: oracle_stop }))
         };
-        Ok(Backbone {
+        Ok(Pipeline {
             waypoints,
             nodes,
             planner,
@@ -236,19 +224,6 @@ impl Backbone {
             models,
         })
     }
-
-    pub fn into_pipeline(self) -> Pipeline {
-        Pipeline {
-            waypoints: self.waypoints,
-            nodes: self.nodes,
-            planner: self.planner,
-            controller: self.controller,
-            cache: self.cache,
-            timings: self.timings,
-            options: self.options,
-            models_dir: self.models.map(|m| m.dir),
-        }
-    }
 }
 
 pub struct EtpnavFactory {
@@ -257,7 +232,7 @@ pub struct EtpnavFactory {
 
 impl EtpnavFactory {
     pub fn from_options(options: &toml::Table, ctx: &BuildContext) -> Result<Self, AgentError> {
-        Ok(EtpnavFactory { pipeline: Arc::new(Backbone::from_options(options, ctx)?.into_pipeline()) })
+        Ok(EtpnavFactory { pipeline: Arc::new(Pipeline::from_options(options, ctx)?) })
     }
 }
 

@@ -21,7 +21,7 @@ use super::scoring::{mean_rows, view_row, LandmarkScorer, CLIP_DIM};
 use crate::agents::etpnav::planner::{encode_instruction, graph_tensors, plan_output, EpisodePlanner, PlanInput, PlanOutput, PlannerStage};
 use crate::agents::etpnav::stages::{NodeEncoderStage, StepCtx, WaypointStage};
 use crate::agents::etpnav::waypoints::{self, Waypoint};
-use crate::agents::etpnav::{Backbone, EtpnavAgent, Pipeline, Stage, Timings};
+use crate::agents::etpnav::{EtpnavAgent, Pipeline, Stage, Timings};
 use crate::agents::options::Options;
 use crate::agents::perception::{contracts as enc, model_err, stack, ViewEncoder, ViewInput};
 use crate::agents::registry::{AgentSpec, OptionSpec};
@@ -272,7 +272,7 @@ impl FildFactory {
         let lopts = LandmarkOptions::parse(options.get("landmarks"))?;
         let rest = o.without(&["landmarks"]);
         let model_wp = Options::new(&rest).str("waypoints", "model")? == "model";
-        let mut p = Backbone::from_options(&rest, ctx)?;
+        let mut p = Pipeline::from_options(&rest, ctx)?;
         let model_pl = p.planner.needs_features();
         let md = p.models.as_ref();
         let m = || md.ok_or_else(|| AgentError::Failed("fild-nav: no model folder".into()));
@@ -326,7 +326,7 @@ impl FildFactory {
             p.nodes = Box::new(FildNodeEncoder { inner, landmarks: sc });
             p.planner = Box::new(planner);
         }
-        Ok(FildFactory { pipeline: Arc::new(p.into_pipeline()), landmarks: scorer, options: lopts })
+        Ok(FildFactory { pipeline: Arc::new(p), landmarks: scorer, options: lopts })
     }
 }
 

@@ -21,7 +21,7 @@ pub mod contracts;
 
 use super::etpnav::stages::{angle_feature, NodeEncoderStage, StepCtx};
 use super::etpnav::waypoints::{cw_to_cc, Waypoint, NUM_VIEWS};
-use super::etpnav::{Backbone, EtpnavAgent, Pipeline, Stage};
+use super::etpnav::{EtpnavAgent, Pipeline, Stage};
 use super::options::{opt_err, Options};
 use super::perception::{contracts as enc, model_err, ViewEncoder, ViewInput};
 use super::registry::{AgentSpec, OptionSpec};
@@ -196,7 +196,7 @@ impl MvTopoFactory {
         let pool = if o.choice("semantic_pool", &["max", "avg"], "max")? == "avg" { SemanticPool::Avg } else { SemanticPool::Max };
         let (default_file, want_variant) = fusion_variant(fusion, pool)?;
         let file = o.str("fusion_model", default_file)?.to_string();
-        let mut backbone = Backbone::from_options(&o.without(&["fusion", "semantic_pool", "fusion_model"]), ctx)?;
+        let mut backbone = Pipeline::from_options(&o.without(&["fusion", "semantic_pool", "fusion_model"]), ctx)?;
         let mut fusion_model = None;
         if backbone.planner.needs_features() {
             let md = backbone.models.as_ref().ok_or_else(|| AgentError::Failed("mv-topo: no model folder".into()))?;
@@ -222,7 +222,7 @@ impl MvTopoFactory {
             });
             fusion_model = Some((file, declared));
         }
-        Ok(MvTopoFactory { pipeline: Arc::new(backbone.into_pipeline()), fusion, semantic_pool: pool, fusion_model })
+        Ok(MvTopoFactory { pipeline: Arc::new(backbone), fusion, semantic_pool: pool, fusion_model })
     }
 }
 
