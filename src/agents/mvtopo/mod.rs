@@ -23,10 +23,11 @@ use super::etpnav::stages::{angle_feature, NodeEncoderStage, StepCtx};
 use super::etpnav::waypoints::{cw_to_cc, Waypoint, NUM_VIEWS};
 use super::etpnav::{EtpnavAgent, Pipeline, Stage};
 use super::options::{opt_err, Options};
+use super::perception::panorama::batch;
 use super::perception::{contracts as enc, model_err, ViewEncoder, ViewInput};
 use super::registry::{AgentSpec, OptionSpec};
 use super::{Agent, AgentError, AgentFactory, BuildContext};
-use crate::models::{Feature, Model, Tensor};
+use crate::models::{Model, Tensor};
 use std::f64::consts::TAU;
 use std::sync::Arc;
 use std::time::Instant;
@@ -85,21 +86,6 @@ pub struct MvTopoNodeEncoder {
     pub fusion: Arc<Model>,
     pub panorama: Arc<Model>,
     pub label: String,
-}
-
-/// Views' features as one batch (n, S...).
-pub fn batch(feats: &[Feature]) -> Result<Tensor, AgentError> {
-    let shape = feats.first().map(|f| f.shape.clone()).unwrap_or_default();
-    let mut data = Vec::with_capacity(feats.len() * feats.first().map_or(0, |f| f.len()));
-    for f in feats {
-        if f.shape != shape {
-            return Err(AgentError::Failed("mv-topo: view features of different shapes".into()));
-        }
-        data.extend_from_slice(f.as_f32().ok_or_else(|| AgentError::Failed("mv-topo: features must be float32".into()))?);
-    }
-    let mut full = vec![feats.len()];
-    full.extend(shape);
-    Tensor::f32(full, data).map_err(model_err)
 }
 
 /// The 12 panorama tokens' inputs (counter-clockwise views): angle features and nav types.

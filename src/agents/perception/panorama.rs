@@ -140,15 +140,22 @@ pub fn depth_metres(profile: &SensorProfile, d: f32) -> f32 {
 
 /// Stack features (each of shape S) into one tensor (1, n, S...).
 pub fn stack(feats: &[Feature]) -> Result<Tensor, AgentError> {
+    let mut t = batch(feats)?;
+    t.shape.insert(0, 1);
+    Ok(t)
+}
+
+/// Views' features as one batch (n, S...).
+pub fn batch(feats: &[Feature]) -> Result<Tensor, AgentError> {
     let shape = feats.first().map(|f| f.shape.clone()).unwrap_or_default();
     let mut data = Vec::with_capacity(feats.len() * feats.first().map_or(0, |f| f.len()));
     for f in feats {
         if f.shape != shape {
-            return Err(AgentError::Failed("etpnav: view features of different shapes".into()));
+            return Err(AgentError::Failed("view features of different shapes".into()));
         }
-        data.extend_from_slice(f.as_f32().ok_or_else(|| AgentError::Failed("etpnav: features must be float32".into()))?);
+        data.extend_from_slice(f.as_f32().ok_or_else(|| AgentError::Failed("view features must be float32".into()))?);
     }
-    let mut full = vec![1, feats.len()];
+    let mut full = vec![feats.len()];
     full.extend(shape);
     Tensor::f32(full, data).map_err(model_err)
 }
