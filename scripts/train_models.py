@@ -162,8 +162,9 @@ class Data:
             prefix = f"{dataset}-{rnd}"
             episodes = Path(episodes.format(train=self.episodes)) if "{train}" in episodes else episodes
             args = ["train-data", "steps", "--episodes", episodes, "--models", models]
-            if self.a.step_sample and "{train}" in dataset_file(dataset):
-                args += ["--sample", self.a.step_sample]
+            sample = getattr(self.a, "step_sample", None)  # Data is also built from bare Namespaces (tests)
+            if sample and "{train}" in dataset_file(dataset):
+                args += ["--sample", sample]
             args += ["--policy", "oracle", "--waypoint-features"] if rnd == 0 else ["--policy", "dagger", "--beta", self.a.beta]
             self.run(f"steps.{prefix}", args + ["--prefix", prefix, "--out", out], out, prefix)
 
