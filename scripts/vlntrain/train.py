@@ -348,12 +348,18 @@ def subset(arr, stats, vis, idx):
     return sub, tuple(s[orig] for s in stats), vis[orig], ix
 
 
+def hold_out_last(shards, what, folder, how):
+    """(training shards, held-out shards): the last shard in name order is held out when there
+    are two or more; no shard at all is an error naming the folder."""
+    if not shards:
+        raise D.DataError(f"no {what} shards in {folder} (docs/training.md: {how})")
+    return (shards[:-1], shards[-1:]) if len(shards) > 1 else (shards, [])
+
+
 def stage_encoders(cfg):
     st = Stage(cfg, "encoders")
     shards = D.views_shards(cfg.root)
-    if not shards:
-        raise D.DataError(f"no views shards in {cfg.root / 'views'} (docs/training.md: the Rust recorder writes them)")
-    train_shards, val_shards = (shards[:-1], shards[-1:]) if len(shards) > 1 else (shards, [])
+    train_shards, val_shards = hold_out_last(shards, "views", cfg.root / "views", "the Rust recorder writes them")
     say(f"train[encoders]: {len(train_shards)} training shards, validation on {[p.name for p in val_shards] or 'none (a single shard)'}")
     _, concepts, _, _ = load_views(shards[0])
     n_classes = concepts.C
@@ -702,9 +708,7 @@ def stage_waypoints(cfg):
     """waypoint_predictor (set etpnav) on the waypoint shards; the last shard is held out."""
     st = Stage(cfg, "waypoints")
     shards = D.waypoint_shards(cfg.root)
-    if not shards:
-        raise D.DataError(f"no waypoint shards in {cfg.root / 'waypoints'} (docs/training.md: vln records them with the trained encoders)")
-    train_shards, val_shards = (shards[:-1], shards[-1:]) if len(shards) > 1 else (shards, [])
+    train_shards, val_shards = hold_out_last(shards, "waypoint", cfg.root / "waypoints", "vln records them with the trained encoders")
     say(f"train[waypoints]: waypoint_predictor on {len(train_shards)} shards, held out: {[p.name for p in val_shards] or 'none'}")
     val = None
     if val_shards:
