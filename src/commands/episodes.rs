@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use vln::format::capture::SceneCapture;
 use vln::format::episodes::EpisodeSet;
-use vln::format::manifest::{Manifest, Selection};
+use vln::format::manifest::Selection;
 use vln::format::validate::{default_scenes_dir, file_kind, validate_capture, validate_episodes, FileKind};
 
 pub fn episodes(cmd: EpisodesCommand) -> anyhow::Result<ExitStatus> {
@@ -32,30 +32,10 @@ pub fn episodes(cmd: EpisodesCommand) -> anyhow::Result<ExitStatus> {
             Ok(if invalid == 0 { ExitStatus::Success } else { ExitStatus::Failure })
         }
         EpisodesCommand::View { capture, node, heading, out } => view(&capture, node, heading, &out),
-        EpisodesCommand::Verify { dir, write } => verify_manifest(&dir, Selection::Captures, write),
+        EpisodesCommand::Verify { dir, write } => super::verify_manifest(&dir, Selection::Captures, write),
     }
 }
 
-/// `vln episodes verify` / `vln models verify`: check the files under `dir` against its
-/// manifest of digests (exit 1 listing every mismatch), or write the manifest.
-pub fn verify_manifest(dir: &Path, selection: Selection, write: bool) -> anyhow::Result<ExitStatus> {
-    if write {
-        let m = Manifest::build(dir, selection)?;
-        m.save(dir)?;
-        outln!("wrote {} ({} files)", Manifest::path(dir).display(), m.files.len());
-        return Ok(ExitStatus::Success);
-    }
-    let bad = Manifest::load(dir)?.check(dir, selection)?;
-    if bad.is_empty() {
-        outln!("{}: every file matches the manifest", dir.display());
-        Ok(ExitStatus::Success)
-    } else {
-        for m in &bad {
-            errln!("{m}");
-        }
-        Ok(ExitStatus::Failure)
-    }
-}
 
 /// Every `.mcap` under a folder, sorted.
 fn mcap_files_under(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {

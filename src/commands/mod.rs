@@ -39,7 +39,9 @@ mod train_data;
 mod waypoints;
 
 use crate::cli::{Cli, Command};
+use std::path::Path;
 use vln::exit_codes;
+use vln::format::manifest::{Manifest, Selection};
 
 /// How a command that ran ends: done, or its check failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -159,4 +161,25 @@ fn schemas(args: crate::cli::SchemasArgs) -> anyhow::Result<ExitStatus> {
         return Ok(ExitStatus::Failure);
     }
     Ok(ExitStatus::Success)
+}
+
+/// `vln episodes verify` / `vln models verify`: check the files under `dir` against its
+/// manifest of digests (exit 1 listing every mismatch), or write the manifest.
+pub fn verify_manifest(dir: &Path, selection: Selection, write: bool) -> anyhow::Result<ExitStatus> {
+    if write {
+        let m = Manifest::build(dir, selection)?;
+        m.save(dir)?;
+        outln!("wrote {} ({} files)", Manifest::path(dir).display(), m.files.len());
+        return Ok(ExitStatus::Success);
+    }
+    let bad = Manifest::load(dir)?.check(dir, selection)?;
+    if bad.is_empty() {
+        outln!("{}: every file matches the manifest", dir.display());
+        Ok(ExitStatus::Success)
+    } else {
+        for m in &bad {
+            errln!("{m}");
+        }
+        Ok(ExitStatus::Failure)
+    }
 }

@@ -9,7 +9,7 @@ use vln::run::EvalConfig;
 pub fn models(cmd: ModelsCommand) -> anyhow::Result<ExitStatus> {
     match cmd {
         ModelsCommand::Check { dir, agent, config, ort_library } => check(dir, agent, config, ort_library),
-        ModelsCommand::Verify { dir, write } => super::episodes::verify_manifest(&dir, vln::format::manifest::Selection::All, write),
+        ModelsCommand::Verify { dir, write } => super::verify_manifest(&dir, vln::format::manifest::Selection::All, write),
     }
 }
 
