@@ -44,6 +44,10 @@ SIZES = {
         planner=dict(width=16, layers=1, heads=2, ff=32),
         lmk=dict(width=16),
         rank=8,
+        lseg=dict(width=16, layers=1, heads=2, ff=32, patch=16, head=8, out=28),
+        ovl=dict(width=16, heads=2, ff=32, proj=16, state=16),
+        ppo=dict(ch=[4, 4, 2], feat=16, emb=8, state=16),
+        vel=dict(proj=16, emb=8, state=16),
     ),
     "reference": dict(
         vit=dict(width=768, layers=12, heads=12, ff=3072, patch=32),  # CLIP ViT-B/32
@@ -58,6 +62,12 @@ SIZES = {
         planner=dict(width=768, layers=4, heads=12, ff=3072),  # ETPNav num_x_layers=4
         lmk=dict(width=512),
         rank=None,
+        # LSeg's own backbone is ViT-L/16 + DPT; this is ViT-B/16 with a plain conv upsampling head
+        lseg=dict(width=768, layers=12, heads=12, ff=3072, patch=16, head=256, out=112),
+        ovl=dict(width=512, heads=8, ff=2048, proj=256, state=512),  # the paper gives no widths
+        # DD-PPO's ResNet-50 + 2-layer LSTM would be 7M+ of encoder alone; habitat's SimpleCNN + GRU
+        ppo=dict(ch=[32, 64, 32], feat=512, emb=32, state=512),
+        vel=dict(proj=256, emb=32, state=512),
     ),
 }
 
@@ -357,6 +367,163 @@ def build_landmark_scorer(g, c):
     g.output(g.op("Squeeze", [scores, g.const([2])]), "scores", F32, ["B", "K"])
 
 
+# -- OVL-MAP (src/agents/ovlmap/contracts.rs) -------------------------------------------------
+def build_lseg_image(g, c):
+    """LSeg image encoder stand-in: ViT patch tokens, a conv upsampling head, unit 512-d pixels."""
+    lc = c["lseg"]
+    w, p, hc = lc["width"], lc["patch"], lc["head"]
+    n_side = 224 // p
+    x = g.input("rgb", F32, ["N", 3, 224, 224])
+    t = g.conv(x, 3, w, p, stride=p, pad=0, gain=1.0)
+    t = g.op("Transpose", [g.op("Reshape", [t, g.const([0, w, -1])])], perm=[0, 2, 1])
+    cls = g.randn((1, 1, w), 0.02, "cls")
+    shape = g.op("Concat", [g.batch_dim(x), g.const([1, w])], axis=0)
+    t = g.op("Concat", [g.op("Expand", [cls, shape]), t], axis=1)
+    t = g.op("Add", [t, g.randn((1, n_side * n_side + 1, w), 0.02, "pos")])
+    for _ in range(lc["layers"]):
+        t = g.pre_ln_block(t, w, lc["heads"], lc["ff"], g.gelu)
+    t = g.layernorm(t, w)
+    patches = g.op("Slice", [t, g.const([1]), g.const([1 << 30]), g.const([1])])  # DPT's readout "ignore"
+    y = g.op("Reshape", [g.op("Transpose", [patches], perm=[0, 2, 1]), g.const([0, w, n_side, n_side])])
+    y = g.relu(g.conv(y, w, hc, 3, bias=True))
+    side = n_side
+    while side < lc["out"]:  # x2 bilinear + conv per stage, as DPT's fusion blocks
+        y = g.op("Resize", [y, "", g.fconst([1, 1, 2, 2])], mode="linear")
+        y = g.relu(g.conv(y, hc, hc, 3, bias=True))
+        side *= 2
+    y = g.conv(y, hc, 512, 1, pad=0, bias=True)
+    # LSeg normalises pixel embeddings before the dot product with CLIP text features
+    g.output(g.l2norm(y, axis=1), "pixel_embeddings", F32, ["N", 512, "H", "W"])
+
+
+def lstm_step(g, x, din, h, c, s):
+    """One LSTM cell step (PyTorch gate order i, f, g, o) with MatMul/Sigmoid/Tanh."""
+    gates = g.op("Add", [g.linear(x, din, 4 * s), g.linear(h, s, 4 * s, bias=False)])
+    i, f, gg, o = g.op("Split", [gates, g.const([s] * 4)], axis=1, n_out=4)
+    c2 = g.op("Add", [g.op("Mul", [g.op("Sigmoid", [f]), c]),
+                      g.op("Mul", [g.op("Sigmoid", [i]), g.op("Tanh", [gg])])])
+    return g.op("Mul", [g.op("Sigmoid", [o]), g.op("Tanh", [c2])]), c2
+
+
+def gru_step(g, x, din, h, s):
+    """One GRU cell step (PyTorch's formulation: r gates the hidden part of n)."""
+    xr, xz, xn = g.op("Split", [g.linear(x, din, 3 * s), g.const([s] * 3)], axis=1, n_out=3)
+    hr, hz, hn = g.op("Split", [g.linear(h, s, 3 * s), g.const([s] * 3)], axis=1, n_out=3)
+    r = g.op("Sigmoid", [g.op("Add", [xr, hr])])
+    z = g.op("Sigmoid", [g.op("Add", [xz, hz])])
+    n = g.op("Tanh", [g.op("Add", [xn, g.op("Mul", [r, hn])])])
+    one_minus_z = g.op("Sub", [g.fconst(1.0), z])
+    return g.op("Add", [g.op("Mul", [one_minus_z, n]), g.op("Mul", [z, h])])
+
+
+def masked_mean(g, x, mask_f):
+    """(B,L,D), (B,L) float 1/0 -> (B,D) mean over the kept rows (zero when none is kept)."""
+    m = g.op("Unsqueeze", [mask_f, g.const([2])])
+    s = g.op("ReduceSum", [g.op("Mul", [x, m]), g.const([1])], keepdims=0)
+    n = g.op("ReduceSum", [m, g.const([1])], keepdims=0)
+    return g.op("Div", [s, g.op("Max", [n, g.fconst(1.0)])])
+
+
+def polar_features(g, pg):
+    """(B,2) (distance, angle) -> (B,3) (distance, cos, sin), as habitat embeds a point goal."""
+    rho = g.op("Slice", [pg, g.const([0]), g.const([1]), g.const([1])])
+    phi = g.op("Slice", [pg, g.const([1]), g.const([2]), g.const([1])])
+    return g.op("Concat", [rho, g.op("Cos", [phi]), g.op("Sin", [phi])], axis=1)
+
+
+def recurrent_inputs(g, names=("h", "c")):
+    return [g.input(n, F32, ["B", "S"]) for n in names]
+
+
+def build_ovl_waypoint(g, c, variant="default"):
+    """Sec. III-C: instruction attention (map tokens Q, text K/V), region pooling, Eq. 6-7."""
+    oc = c["ovl"]
+    w, s, pw = oc["width"], oc["state"], oc["proj"]
+    if variant != "rgbd":
+        mf = g.input("map_features", F32, ["B", "G", "G", 512])
+        mm = g.input("map_mask", I64, ["B", "G", "G"])
+    txt = g.input("txt_embeds", F32, ["B", "T", 768])
+    tm = g.input("txt_masks", I64, ["B", "T"])
+    rgb = g.input("rgb_features", F32, ["B", 512])
+    dep = g.input("depth_features", F32, ["B", 128, 4, 4])
+    h, cc = recurrent_inputs(g)
+    parts, din = [], 0
+    if variant != "rgbd":
+        tok = g.linear(g.op("Reshape", [mf, g.const([0, -1, 512])]), 512, w)  # (B, G*G, w)
+        m = g.op("Cast", [g.op("Reshape", [mm, g.const([0, -1])])], to=F32)
+        if variant == "default":
+            # one cross-modal Transformer layer: M~ = LN(M + Attn(Q=M, K=V=I)), LN(M~ + FFN)
+            a = g.attention(tok, w, oc["heads"], g.mask_to_additive(tm), ctx=txt, dctx=768)
+            t = g.layernorm(g.op("Add", [tok, a]), w)
+            t = g.layernorm(g.op("Add", [t, g.mlp(t, w, oc["ff"], g.gelu)]), w)
+            # region pooling as attention pooling over observed cells (unobserved ones get -1e4)
+            sc = g.op("Squeeze", [g.linear(t, w, 1), g.const([2])])
+            sc = g.op("Add", [sc, g.op("Mul", [g.op("Sub", [g.fconst(1.0), m]), g.fconst(-10000.0)])])
+            p = g.op("Unsqueeze", [g.op("Softmax", [sc], axis=-1), g.const([1])])
+            parts.append(g.op("Squeeze", [g.op("MatMul", [p, t]), g.const([1])]))
+        else:  # Table III row 2: the map without instruction attention, mean over observed cells
+            parts.append(masked_mean(g, tok, m))
+        din += w
+    if variant != "default":
+        # without attention the instruction enters as its masked mean (Fig. 3(b): RGB-D + instruction)
+        tmean = masked_mean(g, txt, g.op("Cast", [tm], to=F32))
+        parts.append(g.relu(g.linear(tmean, 768, w)))
+        din += w
+    parts.append(g.relu(g.linear(rgb, 512, pw)))  # f_r
+    parts.append(g.relu(g.linear(g.op("Flatten", [dep], axis=1), 2048, pw)))  # f_d
+    din += 2 * pw
+    h2, c2 = lstm_step(g, g.op("Concat", parts, axis=1), din, h, cc, s)  # Eq. 6
+    g.output(g.linear(h2, s, 2), "waypoint", F32, ["B", 2])  # Eq. 7: y_t^a = W_a h_t^h + b_a
+    g.output(g.linear(h2, s, 1), "stop_logit", F32, ["B", 1])
+    g.output(h2, "h_out", F32, ["B", "S"])
+    g.output(c2, "c_out", F32, ["B", "S"])
+    g.meta = {"vln.state_size": s}
+
+
+def build_pointgoal_policy(g, c):
+    """DD-PPO's policy shape (habitat PointNavBaselineNet): depth CNN + goal + previous action, GRU."""
+    pc = c["ppo"]
+    c1, c2, c3 = pc["ch"]
+    s, e = pc["state"], pc["emb"]
+    d = g.input("depth", F32, ["B", 256, 256, 1])
+    pg = g.input("pointgoal", F32, ["B", 2])
+    pa = g.input("prev_action", I64, ["B"])
+    (h,) = recurrent_inputs(g, ("rnn_state",))
+    x = g.op("AveragePool", [g.op("Transpose", [d], perm=[0, 3, 1, 2])], kernel_shape=[2, 2], strides=[2, 2])
+    x = g.relu(g.conv(x, 1, c1, 8, 4, pad=0, bias=True))  # habitat SimpleCNN: 8/4, 4/2, 3/1
+    x = g.relu(g.conv(x, c1, c2, 4, 2, pad=0, bias=True))
+    x = g.relu(g.conv(x, c2, c3, 3, 1, pad=0, bias=True))  # 128 -> 31 -> 14 -> 12
+    vis = g.relu(g.linear(g.op("Flatten", [x], axis=1), c3 * 12 * 12, pc["feat"]))
+    goal = g.linear(polar_features(g, pg), 3, e)
+    act = g.op("Gather", [g.randn((5, e), 0.1, "act"), pa])  # 0 = start, 1 + action index
+    din = pc["feat"] + 2 * e
+    h2 = gru_step(g, g.op("Concat", [vis, goal, act], axis=1), din, h, s)
+    g.output(g.linear(h2, s, 4), "logits", F32, ["B", 4])  # Eq. 8 before the softmax
+    g.output(h2, "rnn_state_out", F32, ["B", "S"])
+    g.meta = {"vln.state_size": s}
+
+
+def build_ovl_velocity(g, c):
+    """Eq. 10-11: LSTM over [f_r, f_d, a_t^h], sigmoid head over [h_t^l, a_{t-1}^l]."""
+    vc = c["vel"]
+    s, pw, e = vc["state"], vc["proj"], vc["emb"]
+    rgb = g.input("rgb_features", F32, ["B", 512])
+    dep = g.input("depth_features", F32, ["B", 128, 4, 4])
+    sg = g.input("subgoal", F32, ["B", 2])
+    pv = g.input("prev_velocity", F32, ["B", 2])
+    h, cc = recurrent_inputs(g)
+    fr = g.relu(g.linear(rgb, 512, pw))
+    fd = g.relu(g.linear(g.op("Flatten", [dep], axis=1), 2048, pw))
+    ah = g.relu(g.linear(polar_features(g, sg), 3, e))
+    h2, c2 = lstm_step(g, g.op("Concat", [fr, fd, ah], axis=1), 2 * pw + e, h, cc, s)  # Eq. 10
+    y = g.op("Sigmoid", [g.linear(g.op("Concat", [h2, pv], axis=1), s + 2, 3)])  # Eq. 11
+    g.output(g.op("Slice", [y, g.const([0]), g.const([2]), g.const([1])]), "velocity", F32, ["B", 2])
+    g.output(g.op("Slice", [y, g.const([2]), g.const([3]), g.const([1])]), "stop_prob", F32, ["B", 1])
+    g.output(h2, "h_out", F32, ["B", "S"])
+    g.output(c2, "c_out", F32, ["B", "S"])
+    g.meta = {"vln.state_size": s}
+
+
 # ---------------------------------------------------------------------------------------------
 # Synthetic stand-ins (no training; see docs/models.md for what each computes)
 # ---------------------------------------------------------------------------------------------
@@ -566,6 +733,162 @@ def syn_landmark_scorer(g):
     g.output(g.op("Squeeze", [scores, g.const([2])]), "scores", F32, ["B", "K"])
 
 
+# -- OVL-MAP stand-ins -------------------------------------------------------------------------
+LSEG_MEAN = np.full(3, 0.5, np.float32)
+LSEG_STD = np.full(3, 0.5, np.float32)
+LSEG_SYN_SIDE = 56  # 224 / 4: the palette pooling of clip_image, kept per pixel
+
+
+def syn_lseg_image(g):
+    x = g.input("rgb", F32, ["N", 3, 224, 224])
+    m = palette_membership(g, unnormalise(g, x, LSEG_MEAN, LSEG_STD), 4)  # (N,3136,P)
+    # each pixel's concept mix in clip_text's concept space, unit length like LSeg's embeddings
+    e = g.l2norm(g.linear_w(m, E512))
+    e = g.op("Reshape", [g.op("Transpose", [e], perm=[0, 2, 1]), g.const([0, 512, LSEG_SYN_SIDE, LSEG_SYN_SIDE])])
+    g.output(e, "pixel_embeddings", F32, ["N", 512, "H", "W"])
+
+
+def cut(g, x, a, b, axis=-1):
+    return g.op("Slice", [x, g.const([a]), g.const([b]), g.const([axis])])
+
+
+SYN_WP = dict(reach=2.0, match=0.1, ahead=0.25, stop_near=0.5, stop_view=0.6, stop_gain=10.0, min_steps=2)
+
+
+def syn_instruction(g, txt, tm):
+    """Unit (B,512): the masked sum of the text's dims 0..511 (the concept directions of its words)."""
+    m = g.op("Unsqueeze", [g.op("Cast", [tm], to=F32), g.const([2])])
+    return g.l2norm(g.op("ReduceSum", [g.op("Mul", [cut(g, txt, 0, 512), m]), g.const([1])], keepdims=0))
+
+
+def syn_cos(g, x, unit_txt):
+    """(B,L,512) x (B,512) -> (B,L) cosine (zero rows give 0)."""
+    return g.op("Squeeze", [g.op("MatMul", [g.l2norm(x), g.op("Unsqueeze", [unit_txt, g.const([2])])]), g.const([2])])
+
+
+def syn_free_space_waypoint(g, dep):
+    """(forward, left) from the synthetic depth features: forward up to 2 m short of 0.5 m before an
+    obstacle in the middle columns, sideways toward the freer outer column, a left turn when boxed in."""
+    # sum over the 128 thresholds of "share beyond t_c" ~ 128 x normalised depth, so x 10/128 = metres
+    band = cut(g, dep, 1, 3, axis=2)  # the horizon rows
+    dm = g.op("Mul", [g.op("ReduceMean", [g.op("ReduceSum", [band, g.const([1])], keepdims=0), g.const([1])], keepdims=0),
+                      g.fconst(10.0 / 128)])  # (B,4) metres per column, column 0 = image left
+    centre = g.op("ReduceMean", [cut(g, dm, 1, 3), g.const([1])], keepdims=1)
+    fwd = g.op("Clip", [g.op("Sub", [centre, g.fconst(0.5)]), g.fconst(0.0), g.fconst(SYN_WP["reach"])])
+    left = g.op("Clip", [g.op("Mul", [g.op("Sub", [cut(g, dm, 0, 1), cut(g, dm, 3, 4)]), g.fconst(0.5)]),
+                         g.fconst(-1.0), g.fconst(1.0)])
+    # boxed in (nothing ahead, no side freer): 1 m to the left, so the agent turns and looks again
+    blocked = g.op("Mul", [g.op("Relu", [g.op("Sub", [g.fconst(1.0), g.op("Mul", [fwd, g.fconst(4.0)])])]),
+                           g.op("Relu", [g.op("Sub", [g.fconst(1.0), g.op("Mul", [g.op("Abs", [left]), g.fconst(4.0)])])])])
+    return g.op("Concat", [fwd, g.op("Add", [left, blocked])], axis=1)
+
+
+def syn_stop_gate(g, h):
+    """-10 x relu(min_steps - steps): no stop in the first calls; steps = h[:,0], counted here."""
+    steps = cut(g, h, 0, 1)
+    return g.op("Mul", [g.op("Relu", [g.op("Sub", [g.fconst(float(SYN_WP["min_steps"])), steps])]),
+                        g.fconst(-SYN_WP["stop_gain"])])
+
+
+def syn_ovl_waypoint(g, variant="default"):
+    k = SYN_WP
+    if variant != "rgbd":
+        mf = g.input("map_features", F32, ["B", "G", "G", 512])
+        mm = g.input("map_mask", I64, ["B", "G", "G"])
+    txt = syn_instruction(g, g.input("txt_embeds", F32, ["B", "T", 768]), g.input("txt_masks", I64, ["B", "T"]))
+    rgb = g.input("rgb_features", F32, ["B", 512])
+    dep = g.input("depth_features", F32, ["B", 128, 4, 4])
+    h, c = recurrent_inputs(g)
+    free_wp = syn_free_space_waypoint(g, dep)
+    view = syn_cos(g, g.op("Unsqueeze", [rgb, g.const([1])]), txt)  # (B,1) the forward view vs the words
+    gate = syn_stop_gate(g, h)
+    gain = g.fconst(k["stop_gain"])
+    if variant == "rgbd":
+        wp, stop = free_wp, g.op("Mul", [g.op("Sub", [view, g.fconst(k["stop_view"])]), gain])
+    else:
+        tok = g.op("Reshape", [mf, g.const([0, -1, 512])])
+        m = g.op("Cast", [g.op("Reshape", [mm, g.const([0, -1])])], to=F32)
+        if variant == "no-attention":
+            # the pooled map has no direction: free space, and stop on the view or the pooled map
+            pooled = g.op("Unsqueeze", [masked_mean(g, tok, m), g.const([1])])
+            best = g.op("Max", [view, syn_cos(g, pooled, txt)])
+            wp, stop = free_wp, g.op("Mul", [g.op("Sub", [best, g.fconst(k["stop_view"])]), gain])
+        else:
+            cos = g.op("Mul", [syn_cos(g, tok, txt), m])  # (B, G*G), 0 at unobserved cells
+            # cell centres in cell units, (forward, left): row 0 ahead, column 0 left, agent at the centre
+            G = g.op("Squeeze", [g.dim(mf, 1), g.const([0])])
+            r = g.op("Cast", [g.op("Range", [g.const(0), G, g.const(1)])], to=F32)
+            half = g.op("Mul", [g.op("Sub", [g.op("Cast", [G], to=F32), g.fconst(1.0)]), g.fconst(0.5)])
+            off = g.op("Sub", [half, r])  # (G,)
+            gg = g.op("Concat", [g.dim(mf, 1), g.dim(mf, 1)], axis=0)
+            fgrid = g.op("Expand", [g.op("Unsqueeze", [off, g.const([1])]), gg])
+            lgrid = g.op("Expand", [g.op("Unsqueeze", [off, g.const([0])]), gg])
+            pos = g.op("Reshape", [g.op("Concat", [g.op("Unsqueeze", [fgrid, g.const([2])]),
+                                                   g.op("Unsqueeze", [lgrid, g.const([2])])], axis=2), g.const([-1, 2])])
+            # waypoint: 2 m toward the match-weighted centroid of the cells that show the named concepts
+            s = g.op("Relu", [g.op("Sub", [cos, g.fconst(k["match"])])])
+            tot = g.op("ReduceSum", [s, g.const([1])], keepdims=1)
+            cen = g.op("Div", [g.op("MatMul", [s, pos]), g.op("Max", [tot, g.fconst(1e-6)])])
+            d = g.op("Add", [cen, g.fconst([k["ahead"], 0.0])])  # ties (centroid on the agent) go ahead
+            to_match = g.op("Mul", [g.op("Div", [d, g.op("Max", [g.op("ReduceL2", [d, g.const([1])], keepdims=1),
+                                                                g.fconst(1e-6)])]), g.fconst(k["reach"])])
+            wp = g.op("Where", [g.op("Greater", [tot, g.fconst(1e-3)]), to_match, free_wp])  # nothing seen: free space
+            # stop: a cell within one cell of the agent shows the named concepts
+            near = g.op("Cast", [g.op("LessOrEqual", [g.op("ReduceMax", [g.op("Abs", [pos]), g.const([1])], keepdims=0),
+                                                      g.fconst(1.0)])], to=F32)
+            best = g.op("ReduceMax", [g.op("Mul", [cos, near]), g.const([1])], keepdims=1)
+            stop = g.op("Mul", [g.op("Sub", [best, g.fconst(k["stop_near"])]), gain])
+    g.output(wp, "waypoint", F32, ["B", 2])
+    g.output(g.op("Add", [stop, gate]), "stop_logit", F32, ["B", 1])
+    g.output(g.op("Add", [h, g.fconst([1.0])]), "h_out", F32, ["B", "S"])  # S = 1: the step count
+    g.output(g.op("Identity", [c]), "c_out", F32, ["B", "S"])
+    g.meta = {"vln.state_size": 1, **{f"vln.syn.{a}": b for a, b in k.items()}}
+
+
+SYN_PG = dict(stop_distance=0.25, turn_angle_deg=7.5, logit=10.0)
+
+
+def syn_pointgoal_policy(g):
+    g.input("depth", F32, ["B", 256, 256, 1])
+    pg = g.input("pointgoal", F32, ["B", 2])
+    g.input("prev_action", I64, ["B"])
+    (h,) = recurrent_inputs(g, ("rnn_state",))
+    rho, phi = cut(g, pg, 0, 1), cut(g, pg, 1, 2)
+    t = float(np.deg2rad(SYN_PG["turn_angle_deg"]))
+    f = lambda b: g.op("Cast", [b], to=F32)  # noqa: E731
+    stop = f(g.op("Less", [rho, g.fconst(SYN_PG["stop_distance"])]))
+    left = f(g.op("Greater", [phi, g.fconst(t)]))  # counter-clockwise positive
+    right = f(g.op("Less", [phi, g.fconst(-t)]))
+    go = g.op("Sub", [g.fconst(1.0), stop])
+    ahead = g.op("Mul", [go, g.op("Sub", [g.op("Sub", [g.fconst(1.0), left]), right])])
+    onehot = g.op("Concat", [stop, ahead, g.op("Mul", [go, left]), g.op("Mul", [go, right])], axis=1)
+    g.output(g.op("Mul", [onehot, g.fconst(SYN_PG["logit"])]), "logits", F32, ["B", 4])
+    g.output(g.op("Identity", [h]), "rnn_state_out", F32, ["B", "S"])
+    g.meta = {"vln.state_size": 1, **{f"vln.syn.{a}": b for a, b in SYN_PG.items()}}
+
+
+SYN_VEL = dict(k_ang=4.0, k_lin_dist=8.0, lin_dist=0.3, k_lin_ang=10.0, lin_ang=0.35, k_stop=20.0, stop_distance=0.3)
+
+
+def syn_ovl_velocity(g):
+    k = SYN_VEL
+    g.input("rgb_features", F32, ["B", 512])
+    g.input("depth_features", F32, ["B", 128, 4, 4])
+    sg = g.input("subgoal", F32, ["B", 2])
+    g.input("prev_velocity", F32, ["B", 2])
+    h, c = recurrent_inputs(g)
+    rho, phi = cut(g, sg, 0, 1), cut(g, sg, 1, 2)
+    sig = lambda a, x: g.op("Sigmoid", [g.op("Mul", [x, g.fconst(a)])])  # noqa: E731
+    ang = sig(k["k_ang"], phi)  # 0.5 = no turn, above = counter-clockwise (left)
+    lin = g.op("Mul", [sig(k["k_lin_dist"], g.op("Sub", [rho, g.fconst(k["lin_dist"])])),
+                       sig(k["k_lin_ang"], g.op("Sub", [g.fconst(k["lin_ang"]), g.op("Abs", [phi])]))])
+    g.output(g.op("Concat", [lin, ang], axis=1), "velocity", F32, ["B", 2])
+    g.output(sig(k["k_stop"], g.op("Sub", [g.fconst(k["stop_distance"]), rho])), "stop_prob", F32, ["B", 1])
+    g.output(g.op("Identity", [h]), "h_out", F32, ["B", "S"])
+    g.output(g.op("Identity", [c]), "c_out", F32, ["B", "S"])
+    g.meta = {"vln.state_size": 1, **{f"vln.syn.{a}": b for a, b in k.items()}}
+
+
 # ---------------------------------------------------------------------------------------------
 # The model set
 # ---------------------------------------------------------------------------------------------
@@ -599,6 +922,15 @@ MODELS = [
      lambda g, c: build_fild_waypoint_predictor(g, c, False), lambda g: syn_fild_waypoint_predictor(g, False)),
     ("fild_planner", "fild_planner", "", None, lambda g, c: build_planner(g, c, True),
      lambda g: syn_planner(g, True)),
+    # OVL-MAP: appended last so the seeds (by index) of every model above stay as they were
+    ("lseg_image", "lseg_image", "", None, build_lseg_image, syn_lseg_image),
+    ("ovl_waypoint", "ovl_waypoint", "", None, build_ovl_waypoint, syn_ovl_waypoint),
+    ("ovl_waypoint_no_attention", "ovl_waypoint", "no-attention", None,
+     lambda g, c: build_ovl_waypoint(g, c, "no-attention"), lambda g: syn_ovl_waypoint(g, "no-attention")),
+    ("ovl_waypoint_rgbd", "ovl_waypoint", "rgbd", None,
+     lambda g, c: build_ovl_waypoint(g, c, "rgbd"), lambda g: syn_ovl_waypoint(g, "rgbd")),
+    ("pointgoal_policy", "pointgoal_policy", "", None, build_pointgoal_policy, syn_pointgoal_policy),
+    ("ovl_velocity", "ovl_velocity", "", None, build_ovl_velocity, syn_ovl_velocity),
 ]
 
 
@@ -610,6 +942,7 @@ def build_one(stem, contract, variant, tok_kind, real, syn, size, out, seed):
     else:
         real(g, SIZES[size], tok_info) if tok_kind else real(g, SIZES[size])
     meta = {"vln.contract": contract, "vln.size": size, "vln.variant": variant or "default"}
+    meta.update(getattr(g, "meta", {}))  # a builder's own keys (vln.state_size of the recurrent ones)
     if tok_kind:
         meta["vln.tokenizer"] = tok_kind
         meta["vln.pad_id"] = tok_info["pad_id"]
