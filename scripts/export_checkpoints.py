@@ -104,9 +104,10 @@ except ImportError as e:  # pragma: no cover - a clear message instead of a trac
 TOL = 1e-4
 CLIP_CTX = 77
 
-# The contracts this script exports to: a copy of src/models/contract.rs, all fourteen
+# The contracts this script exports to: a copy of src/models/contract.rs, all eighteen
 # (tests/integration/torch_export.rs checks that the two agree). An input spec with a fourth
 # element "optional" may be absent from a file (an ablation variant that does not use it).
+# OVL-MAP's four (last) are declared only: no checkpoint layout is exported to them yet.
 CONTRACTS = {
     "clip_image": ([("rgb", "f32", ["N", 3, 224, 224])], [("image_features", "f32", ["N", 512])]),
     "clip_text": ([("input_ids", "i64", ["N", 77])], [("text_features", "f32", ["N", 512])]),
@@ -142,6 +143,23 @@ CONTRACTS = {
                       ("gmap_visited_masks", "i64", ["B", "N"]), ("gmap_pair_dists", "f32", ["B", "N", "N"]),
                       ("gmap_landmark_fts", "f32", ["B", "N", 512])],
                      [("logits", "f32", ["B", "N"])]),
+    # src/agents/ovlmap/contracts.rs; G here is the map's side (cells), S a model's own state size
+    "lseg_image": ([("rgb", "f32", ["N", 3, 224, 224])], [("pixel_embeddings", "f32", ["N", 512, "H", "W"])]),
+    "ovl_waypoint": ([("map_features", "f32", ["B", "G", "G", 512], "optional"),
+                      ("map_mask", "i64", ["B", "G", "G"], "optional"),
+                      ("txt_embeds", "f32", ["B", "T", 768]), ("txt_masks", "i64", ["B", "T"]),
+                      ("rgb_features", "f32", ["B", 512]), ("depth_features", "f32", ["B", 128, 4, 4]),
+                      ("h", "f32", ["B", "S"]), ("c", "f32", ["B", "S"])],
+                     [("waypoint", "f32", ["B", 2]), ("stop_logit", "f32", ["B", 1]),
+                      ("h_out", "f32", ["B", "S"]), ("c_out", "f32", ["B", "S"])]),
+    "pointgoal_policy": ([("depth", "f32", ["B", 256, 256, 1]), ("pointgoal", "f32", ["B", 2]),
+                          ("prev_action", "i64", ["B"]), ("rnn_state", "f32", ["B", "S"])],
+                         [("logits", "f32", ["B", 4]), ("rnn_state_out", "f32", ["B", "S"])]),
+    "ovl_velocity": ([("rgb_features", "f32", ["B", 512]), ("depth_features", "f32", ["B", 128, 4, 4]),
+                      ("subgoal", "f32", ["B", 2]), ("prev_velocity", "f32", ["B", 2]),
+                      ("h", "f32", ["B", "S"]), ("c", "f32", ["B", "S"])],
+                     [("velocity", "f32", ["B", 2]), ("stop_prob", "f32", ["B", 1]),
+                      ("h_out", "f32", ["B", "S"]), ("c_out", "f32", ["B", "S"])]),
 }
 # the contracts whose `logits` are -inf exactly at visited and padded nodes (Contract::masks_logits)
 MASKED_LOGITS = ("planner", "fild_planner")
