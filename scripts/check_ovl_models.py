@@ -9,7 +9,7 @@ every symbolic axis a named dynamic one; optional inputs may be absent, nothing 
 `vln.contract` names the contract, a recurrent model states `vln.state_size`; then two calls with
 different sizes of every input symbol (B/N 2 and 3, G 5 and 8, T 7 and 12; S from vln.state_size)
 on seeded random inputs must give finite outputs of the contract's shapes, with H and W the same
-in both calls. Synthetic folders also get behaviour checks of the hand-set rules (docs/models.md).
+in both calls; in tiny and reference files every input must change some output. Synthetic folders also get behaviour checks of the hand-set rules (docs/models.md).
 Exit 1 on any failure.
 """
 import json
@@ -143,6 +143,17 @@ def check_file(path, contracts):
                     problems.append(f"{name}: H x W {this} after {hw}")
                 hw = this
         shapes.append({k: list(v.shape) for k, v in got.items()})
+    if meta.get("vln.size") != "synthetic":
+        # a real-architecture stand-in reads every input: redrawing one changes some output
+        base = sess.run(None, feeds)
+        for name in feeds:
+            alt = make_inputs(sess, c, sizes, np.random.default_rng(99))[name]
+            if name == "txt_masks":  # drawn as a fixed pattern: keep only the first token instead
+                alt = np.zeros_like(alt)
+                alt[:, 0] = 1
+            other = dict(feeds, **{name: alt})
+            if all(np.array_equal(a, b) for a, b in zip(base, sess.run(None, other))):
+                problems.append(f"input `{name}` changes no output")
     return problems, dict(meta=meta, shapes=shapes, hw=hw)
 
 
