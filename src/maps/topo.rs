@@ -489,3 +489,64 @@ mod tests {
         assert!((g[2] + 1.0).abs() < 1e-9);
     }
 }
+
+/// The map interface: a view onto the map that changes nothing in it.
+impl super::SpatialMap for TopoMap {
+    fn kind(&self) -> &'static str {
+        "topological"
+    }
+
+    /// What the map holds, by lengths (not capacities): nodes with their embeddings, ghosts
+    /// with their positions, embeddings and fronts, edges, and the path tables.
+    fn memory_bytes(&self) -> u64 {
+        use std::mem::size_of;
+        let f = size_of::<f32>();
+        let nodes: usize = self.nodes.iter().map(|n| size_of::<VisitedNode>() + n.embed.len() * f).sum();
+        let ghosts: usize = self
+            .ghosts
+            .iter()
+            .map(|g| size_of::<Ghost>() + g.positions.len() * size_of::<Point3>() + g.embed_sum.len() * f + g.fronts.len() * size_of::<usize>())
+            .sum();
+        let edges = self.edges.len() * size_of::<(usize, usize, f64)>();
+        let consumed = self.consumed.len() * size_of::<Point3>();
+        let dist: usize = self.dist.iter().map(|r| size_of::<Vec<f64>>() + r.len() * size_of::<f64>()).sum();
+        let next: usize = self.next.iter().map(|r| size_of::<Vec<Option<usize>>>() + r.len() * size_of::<Option<usize>>()).sum();
+        (size_of::<TopoMap>() + nodes + ghosts + edges + consumed + dist + next) as u64
+    }
+
+    fn trace(&self) -> serde_json::Value {
+        serde_json::json!({
+            "kind": "topological",
+            "nodes": self.nodes.len(),
+            "ghosts": self.ghosts.len(),
+            "ghosts_created": self.ghost_count,
+            "ghosts_consumed": self.consumed.len(),
+            "edges": self.edges.len(),
+            "memory_bytes": super::SpatialMap::memory_bytes(self),
+        })
+    }
+
+    /// The live ghosts' mean positions, in creation order.
+    fn targets(&self) -> Vec<Point3> {
+        self.ghosts.iter().map(|g| g.mean).collect()
+    }
+}
+
+#[cfg(test)]
+mod spatial_map_tests {
+    use super::*;
+    use crate::maps::SpatialMap;
+
+    #[test]
+    fn topo_map_through_the_interface() {
+        let mut m = TopoMap::new(LOC_THRESHOLD);
+        let empty = m.memory_bytes();
+        m.update(None, 1, [0.0; 3], vec![0.0; 4], &[([0.0, 0.0, -2.0], vec![1.0; 4]), ([2.0, 0.0, 0.0], vec![1.0; 4])]);
+        let maps: [&dyn SpatialMap; 1] = [&m];
+        assert_eq!(maps[0].kind(), "topological");
+        assert_eq!(maps[0].targets(), vec![[0.0, 0.0, -2.0], [2.0, 0.0, 0.0]]);
+        assert!(maps[0].memory_bytes() > empty);
+        let t = maps[0].trace();
+        assert_eq!((t["nodes"].as_u64(), t["ghosts"].as_u64()), (Some(1), Some(2)));
+    }
+}
