@@ -1,6 +1,7 @@
 //! Maps the agents build while they navigate, and the interface a planner or a trace sees
 //! without knowing which kind of map an agent keeps.
 
+pub mod grid;
 pub mod topo;
 
 use crate::geometry::Point3;
