@@ -18,7 +18,7 @@
 //! paper's `None`). Everything is iterated in index order, so outputs are deterministic.
 
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -33,6 +33,9 @@ pub const PAPER_SIZES_M: [f64; 3] = [15.0, 20.0, 25.0];
 pub const PAPER_RESOLUTIONS_M: [f64; 3] = [0.03, 0.05, 0.10];
 /// Upper bound on cells per side: cell indices must fit the u32 half of the sort key.
 const MAX_CELLS_PER_SIDE: usize = 1 << 16;
+/// Columns per back-projection product: 4 x 2048 f64 operands (64 KiB each) stay below
+/// glibc's mmap threshold and in cache.
+const BACK_PROJECT_BLOCK: usize = 2048;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum GridError {
@@ -200,10 +203,18 @@ pub struct PointCloud {
     pub points: Vec<Point3>,
 }
 
-/// Eq. 1-2 over every `stride`-th pixel in both axes: P = K^-1 d(i, j) [i, j, 1]^T as one
+/// Eq. 1-2 over every `stride`-th pixel in both axes: P = K^-1 d(i, j) [i, j, 1]^T as a
 /// 4x4 by 4xN product, then P_world = T P as another. `depth` is row-major z-depth in metres;
 /// invalid readings (non-finite, no hit, max range) are dropped before the products.
 pub fn back_project(camera: &Camera, pose: &Pose, depth: &[f32], stride: usize) -> Result<PointCloud, GridError> {
+    let mut out = PointCloud::default();
+    back_project_into(camera, pose, depth, stride, &mut out)?;
+    Ok(out)
+}
+
+/// `back_project` into a reused cloud. The products run over blocks of columns, so the
+/// operands are three small matrices allocated once per call instead of three of 4 x N.
+fn back_project_into(camera: &Camera, pose: &Pose, depth: &[f32], stride: usize, out: &mut PointCloud) -> Result<(), GridError> {
     let k = &camera.intrinsics;
     let (w, h) = (k.width as usize, k.height as usize);
     if depth.len() != w * h {
@@ -212,43 +223,47 @@ pub fn back_project(camera: &Camera, pose: &Pose, depth: &[f32], stride: usize) 
     if stride == 0 {
         return Err(config_err("stride", "must be at least 1"));
     }
-    let mut pixels = Vec::with_capacity(w.div_ceil(stride) * h.div_ceil(stride));
+    out.pixels.clear();
+    out.points.clear();
     for v in (0..h).step_by(stride) {
         for u in (0..w).step_by(stride) {
             let i = v * w + u;
             if camera.valid(depth[i]) {
-                pixels.push(i as u32);
+                out.pixels.push(i as u32);
             }
         }
     }
-    let n = pixels.len();
+    let n = out.pixels.len();
     if n == 0 {
-        return Ok(PointCloud::default());
+        return Ok(());
     }
-    // Columns [d (u + 0.5), d (v + 0.5), d, 1]: pixel centres, as the renderer samples them.
-    let mut hom = Mat::<f64>::zeros(4, n);
-    for (c, &i) in pixels.iter().enumerate() {
-        let i = i as usize;
-        let d = depth[i] as f64;
-        let col = hom.col_as_slice_mut(c);
-        col[0] = d * ((i % w) as f64 + 0.5);
-        col[1] = d * ((i / w) as f64 + 0.5);
-        col[2] = d;
-        col[3] = 1.0;
-    }
-    let mut cam = Mat::<f64>::zeros(4, n);
-    matmul(&mut cam, Accum::Replace, &k.inverse_homogeneous(), &hom, 1.0, Par::Seq);
+    let k_inv = k.inverse_homogeneous();
     let t = camera_to_world(pose, camera.sensor_height);
     let t = Mat::from_fn(4, 4, |r, c| t[r][c]);
-    let mut world = Mat::<f64>::zeros(4, n);
-    matmul(&mut world, Accum::Replace, &t, &cam, 1.0, Par::Seq);
-    let points = (0..n)
-        .map(|c| {
+    let block = BACK_PROJECT_BLOCK.min(n);
+    let mut hom = Mat::<f64>::zeros(4, block);
+    let mut cam = Mat::<f64>::zeros(4, block);
+    let mut world = Mat::<f64>::zeros(4, block);
+    for chunk in out.pixels.chunks(block) {
+        let m = chunk.len();
+        // Columns [d (u + 0.5), d (v + 0.5), d, 1]: pixel centres, as the renderer samples them.
+        for (c, &i) in chunk.iter().enumerate() {
+            let i = i as usize;
+            let d = depth[i] as f64;
+            let col = hom.col_as_slice_mut(c);
+            col[0] = d * ((i % w) as f64 + 0.5);
+            col[1] = d * ((i / w) as f64 + 0.5);
+            col[2] = d;
+            col[3] = 1.0;
+        }
+        matmul(cam.as_mut().subcols_mut(0, m), Accum::Replace, &k_inv, hom.as_ref().subcols(0, m), 1.0, Par::Seq);
+        matmul(world.as_mut().subcols_mut(0, m), Accum::Replace, &t, cam.as_ref().subcols(0, m), 1.0, Par::Seq);
+        out.points.extend((0..m).map(|c| {
             let p = world.col_as_slice(c);
             [p[0], p[1], p[2]]
-        })
-        .collect();
-    Ok(PointCloud { pixels, points })
+        }));
+    }
+    Ok(())
 }
 
 /// A per-pixel feature image in the LSeg encoder's layout: C x H x W, channel-major
@@ -293,7 +308,7 @@ impl FeatureImage<'_> {
 pub fn nearest_labels(features: &FeatureImage, labels: &[f32]) -> Result<(Vec<f32>, Vec<u32>), GridError> {
     let d = features.channels;
     features.check(d)?;
-    if labels.is_empty() || labels.len() % d != 0 {
+    if labels.is_empty() || !labels.len().is_multiple_of(d) {
         return Err(GridError::Shape { what: "label embeddings (K x D)", expected: d, got: labels.len() });
     }
     let k = labels.len() / d;
@@ -470,6 +485,23 @@ pub struct UpdateStats {
     pub new_cells: usize,
 }
 
+/// Per-frame buffers kept between updates, so a frame does not allocate (and fault in) tens
+/// of megabytes afresh.
+#[derive(Clone, Default)]
+struct Scratch {
+    cloud: PointCloud,
+    keys: Vec<u64>,
+    /// The feature image pixel-major (D contiguous values per pixel).
+    by_pixel: Vec<f32>,
+    m_hat: Vec<f32>,
+}
+
+impl Scratch {
+    fn bytes(&self) -> u64 {
+        (self.cloud.pixels.capacity() * 4 + self.cloud.points.capacity() * 24 + self.keys.capacity() * 8 + (self.by_pixel.capacity() + self.m_hat.capacity()) * 4) as u64
+    }
+}
+
 /// The grid M of H x W cells with D features each (the paper's M in R^{H x W x D}).
 #[derive(Clone)]
 pub struct GridMap {
@@ -480,6 +512,7 @@ pub struct GridMap {
     tiles: Vec<Option<Box<Tile>>>,
     observed: usize,
     updates: usize,
+    scratch: Scratch,
 }
 
 impl std::fmt::Debug for GridMap {
@@ -503,7 +536,7 @@ impl GridMap {
         }
         let cells = cells_per_side(config.size_m, config.resolution);
         let tiles_side = cells.div_ceil(TILE);
-        Ok(Self { config, origin, cells, tiles_side, tiles: vec![None; tiles_side * tiles_side], observed: 0, updates: 0 })
+        Ok(Self { config, origin, cells, tiles_side, tiles: vec![None; tiles_side * tiles_side], observed: 0, updates: 0, scratch: Scratch::default() })
     }
 
     pub fn config(&self) -> &GridConfig {
@@ -567,10 +600,17 @@ impl GridMap {
         self.tiles[t].as_ref().map_or(0, |tile| tile.count[l])
     }
 
-    /// Bytes held by the map: the tile index and the allocated tiles.
+    /// Bytes held by the map: the tile index and the allocated tiles (what `dense_bytes`
+    /// bounds). The per-frame buffers are `scratch_bytes`.
     pub fn memory_bytes(&self) -> u64 {
         let allocated = self.tiles.iter().filter(|t| t.is_some()).count() as u64;
         self.tiles.len() as u64 * SLOT_BYTES + allocated * tile_bytes(self.config.dim)
+    }
+
+    /// Bytes of the buffers kept between updates (about D x feature pixels x 4 + 36 per depth
+    /// pixel): not part of the map, but held as long as it is.
+    pub fn scratch_bytes(&self) -> u64 {
+        self.scratch.bytes()
     }
 
     /// One frame: back-project `depth` (metres, row-major, the camera's size) from `pose`
@@ -591,14 +631,23 @@ impl GridMap {
         if !pose.position.iter().all(|v| v.is_finite()) || !pose.heading.is_finite() {
             return Err(config_err("pose", format!("{pose:?} is not finite")));
         }
-        let cloud = back_project(camera, pose, depth, self.config.stride)?;
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let out = self.update_with(&mut scratch, camera, pose, depth, features, instruction);
+        self.scratch = scratch;
+        out
+    }
+
+    fn update_with(&mut self, sc: &mut Scratch, camera: &Camera, pose: &Pose, depth: &[f32], features: &FeatureImage, instruction: &[f32]) -> Result<UpdateStats, GridError> {
+        let d = self.config.dim;
+        back_project_into(camera, pose, depth, self.config.stride, &mut sc.cloud)?;
         let (dw, dh) = (camera.intrinsics.width as u64, camera.intrinsics.height as u64);
         let (fw, fh) = (features.width as u64, features.height as u64);
         let base = pose.position[1];
         // (cell, feature pixel) pairs as sortable keys: sorting groups a cell's points
         // together, in row-major cell order, whatever order the pixels came in.
-        let mut keys: Vec<u64> = Vec::with_capacity(cloud.points.len());
-        for (&pix, p) in cloud.pixels.iter().zip(&cloud.points) {
+        let keys = &mut sc.keys;
+        keys.clear();
+        for (&pix, p) in sc.cloud.pixels.iter().zip(&sc.cloud.points) {
             let rel = p[1] - base;
             if rel < self.config.min_height || rel > self.config.max_height {
                 continue;
@@ -612,14 +661,21 @@ impl GridMap {
             keys.push((cell << 32) | (fv * fw + fu));
         }
         keys.sort_unstable();
-        let mut stats = UpdateStats { points: cloud.points.len(), in_map: keys.len(), ..Default::default() };
+        let mut stats = UpdateStats { points: sc.cloud.points.len(), in_map: keys.len(), ..Default::default() };
         self.updates += 1;
         if keys.is_empty() {
             return Ok(stats);
         }
-        // Pixel-major copy (D contiguous values per pixel) for the gathers below.
-        let by_pixel = features.as_pixels_by_channels().transpose().to_owned();
-        let mut m_hat = vec![0f32; d];
+        // Pixel-major copy of the CHW image for the gathers below.
+        let hw = features.height * features.width;
+        if sc.by_pixel.len() < hw * d {
+            sc.by_pixel.resize(hw * d, 0.0);
+        }
+        let by_pixel = &mut sc.by_pixel[..hw * d];
+        MatMut::from_column_major_slice_mut(by_pixel, d, hw).copy_from(features.as_pixels_by_channels().transpose());
+        let by_pixel = &sc.by_pixel[..hw * d];
+        sc.m_hat.resize(d, 0.0);
+        let m_hat = &mut sc.m_hat;
         let mut i = 0;
         while i < keys.len() {
             let cell = keys[i] >> 32;
@@ -633,7 +689,8 @@ impl GridMap {
                     i += 1;
                 }
                 let w = run as f32;
-                for (acc, &f) in m_hat.iter_mut().zip(by_pixel.col_as_slice(fp as usize)) {
+                let fp = fp as usize;
+                for (acc, &f) in m_hat.iter_mut().zip(&by_pixel[fp * d..(fp + 1) * d]) {
                     *acc += w * f;
                 }
                 total += run;
@@ -650,7 +707,7 @@ impl GridMap {
                 stats.new_cells += 1;
                 self.observed += 1;
             }
-            apply_rule(self.config.rule, &mut tile.feat[l * d..(l + 1) * d], n, &m_hat, instruction);
+            apply_rule(self.config.rule, &mut tile.feat[l * d..(l + 1) * d], n, m_hat, instruction);
             stats.cells_updated += 1;
         }
         Ok(stats)
@@ -742,6 +799,7 @@ impl GridMap {
             "tiles_allocated": self.tiles.iter().filter(|t| t.is_some()).count(),
             "tiles_total": self.tiles.len(),
             "memory_bytes": self.memory_bytes(),
+            "scratch_bytes": self.scratch_bytes(),
             "dense_bytes": dense_bytes(c.size_m, c.resolution, c.dim),
             "updates": self.updates,
         })
@@ -1072,6 +1130,13 @@ mod tests {
         out
     }
 
+    /// CPU time this thread has run, ms (/proc/thread-self/schedstat): unlike wall time it
+    /// does not count the time other jobs on a shared machine held the cores.
+    fn thread_cpu_ms() -> Option<f64> {
+        let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+        Some(s.split_whitespace().next()?.parse::<f64>().ok()? / 1e6)
+    }
+
     /// Timing and memory figures for the report:
     /// `cargo test --release --lib maps::grid::tests::measure -- --ignored --nocapture`.
     #[test]
@@ -1090,24 +1155,28 @@ mod tests {
                 let mut map = GridMap::new(cfg, [0.0; 3]).unwrap();
                 let pose = Pose::new([0.0; 3], 0.0);
                 let depth = corridor_depth(&c, &pose);
-                // warm-up, then the best and mean of 10 updates of the same frame
+                // warm-up, then the best and median of 20 updates of the same frame (the best
+                // is the least disturbed by other jobs on the machine)
                 map.update(&c, &pose, &depth, &fi, &instr).unwrap();
                 let mut times = Vec::new();
                 let mut stats = UpdateStats::default();
-                for _ in 0..10 {
+                let cpu0 = thread_cpu_ms();
+                for _ in 0..20 {
                     let t0 = Instant::now();
                     stats = map.update(&c, &pose, &depth, &fi, &instr).unwrap();
                     times.push(t0.elapsed().as_secs_f64() * 1e3);
                 }
-                let bp0 = Instant::now();
-                for _ in 0..10 {
+                let cpu = thread_cpu_ms().zip(cpu0).map_or(f64::NAN, |(b, a)| (b - a) / 20.0);
+                let mut bp = f64::INFINITY;
+                for _ in 0..20 {
+                    let t0 = Instant::now();
                     back_project(&c, &pose, &depth, stride).unwrap();
+                    bp = bp.min(t0.elapsed().as_secs_f64() * 1e3);
                 }
-                let bp = bp0.elapsed().as_secs_f64() * 1e2;
-                let best = times.iter().cloned().fold(f64::INFINITY, f64::min);
-                let mean = times.iter().sum::<f64>() / times.len() as f64;
+                times.sort_by(f64::total_cmp);
+                let (best, median) = (times[0], times[times.len() / 2]);
                 println!(
-                    "update 256x256 depth, {fh}x{fw}x{d} features, stride {stride}: best {best:.2} ms, mean {mean:.2} ms (back-projection alone {bp:.2} ms); {} points, {} in map, {} cells",
+                    "update 256x256 depth, {fh}x{fw}x{d} features, stride {stride}: wall best {best:.2} ms, median {median:.2} ms, thread CPU {cpu:.2} ms (back-projection alone, wall best {bp:.2} ms); {} points, {} in map, {} cells",
                     stats.points, stats.in_map, stats.cells_updated
                 );
             }
@@ -1121,12 +1190,13 @@ mod tests {
             }
             let tr = map.trace();
             println!(
-                "15-step walk at 3 cm / 25 m, D = {d}: {} observed cells, {} of {} tiles, memory {} bytes ({:.1} MiB), dense {} bytes ({:.2} GiB), {:.1} ms for the walk (depth rendering included)",
+                "15-step walk at 3 cm / 25 m, D = {d}: {} observed cells, {} of {} tiles, memory {} bytes ({:.1} MiB) + {} bytes of frame buffers, dense {} bytes ({:.2} GiB), {:.1} ms for the walk (depth rendering included)",
                 tr["observed_cells"],
                 tr["tiles_allocated"],
                 tr["tiles_total"],
                 map.memory_bytes(),
                 map.memory_bytes() as f64 / (1u64 << 20) as f64,
+                map.scratch_bytes(),
                 dense_bytes(25.0, 0.03, d),
                 dense_bytes(25.0, 0.03, d) as f64 / (1u64 << 30) as f64,
                 t0.elapsed().as_secs_f64() * 1e3
