@@ -11,6 +11,7 @@ pub mod etpnav;
 pub mod fild;
 pub mod mvtopo;
 pub mod options;
+pub mod ovlmap;
 pub mod perception;
 pub mod reference;
 pub mod registry;

@@ -38,6 +38,7 @@ pub const AGENTS: &[&AgentSpec] = &[
     &super::etpnav::AGENT,
     &super::mvtopo::AGENT,
     &super::fild::AGENT,
+    &super::ovlmap::AGENT,
 ];
 
 pub fn find(name: &str) -> Option<&'static AgentSpec> {

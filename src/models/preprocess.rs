@@ -65,6 +65,11 @@ pub fn clip_image_batch(views: &[(&[u8], usize, usize)]) -> Result<Tensor> {
     image_batch(views, CLIP_MEAN, CLIP_STD)
 }
 
+/// Views as LSeg's `rgb` input (N,3,224,224): LSeg normalises with mean = std = 0.5.
+pub fn lseg_batch(views: &[(&[u8], usize, usize)]) -> Result<Tensor> {
+    image_batch(views, [0.5; 3], [0.5; 3])
+}
+
 /// Views as the ImageNet-normalised `rgb` input of dinov2 / semantic_encoder (N,3,224,224).
 pub fn imagenet_batch(views: &[(&[u8], usize, usize)]) -> Result<Tensor> {
     image_batch(views, IMAGENET_MEAN, IMAGENET_STD)

@@ -5,9 +5,12 @@
 //! * `rotate-forward`: ETPNav's turn-then-forward control with its tryout on collisions
 //!   (`rotate_forward`);
 //! * `geodesic`: an oracle that follows the geodesic shortest path to each target with the
-//!   action space's best step (`geodesic`), to separate a planner's choices from the control.
+//!   action space's best step (`geodesic`), to separate a planner's choices from the control;
+//! * `pointgoal`: a learned point-goal policy (DD-PPO) walking to each target (`pointgoal`;
+//!   it needs a model, so the pipeline that loads the model builds it).
 
 pub mod geodesic;
+pub mod pointgoal;
 pub mod rotate_forward;
 
 use super::{AgentError, EpisodeContext};

@@ -1,0 +1,82 @@
+//! The single forward camera: one RGB-D view at the agent's heading (snapped to the heading
+//! bucket, so cached features and the rendered view agree), as monocular agents see the world
+//! (OVL-MAP's map is built from it). Encoders go through the feature cache like the panorama's.
+
+use super::panorama::{depth_metres, model_err, ViewEncoder, ViewInput};
+use crate::agents::AgentError;
+use crate::env::ReplayEnv;
+use crate::format::cubemap::{Channels, PinholeView};
+use crate::geometry::{wrap_angle, Pose};
+use crate::models::{preprocess, Feature, FeatureCache, FeatureKey, Model, Tensor};
+use std::sync::Arc;
+
+pub struct ForwardView {
+    pub scene: Arc<str>,
+    pub node: usize,
+    pub bucket: i32,
+    /// The agent's pose when the view was taken, with the heading the view was rendered at.
+    pub pose: Pose,
+    pub rgb: PinholeView,
+    /// What the depth sensor reported, in metres (row-major, `depth_width x depth_height`).
+    pub depth_m: Vec<f32>,
+    pub depth_width: usize,
+    pub depth_height: usize,
+}
+
+impl ForwardView {
+    pub fn new(env: &mut ReplayEnv, bucket_deg: f64) -> Result<Self, AgentError> {
+        let pose = env.pose();
+        let per_turn = (360.0 / bucket_deg).round() as i32;
+        let bucket = ((pose.heading.to_degrees() / bucket_deg).round() as i32).rem_euclid(per_turn);
+        let heading = wrap_angle((bucket as f64 * bucket_deg).to_radians());
+        let obs = env.observe(wrap_angle(heading - pose.heading), Channels::Both)?;
+        let profile = env.profile();
+        let depth_m = obs.depth.iter().map(|&d| depth_metres(profile, d)).collect();
+        Ok(ForwardView {
+            scene: env.capture().scene_id().into(),
+            node: obs.node,
+            bucket,
+            pose: Pose { position: pose.position, heading },
+            rgb: obs.rgb,
+            depth_m,
+            depth_width: profile.depth_width as usize,
+            depth_height: profile.depth_height as usize,
+        })
+    }
+
+    fn input(&self, input: ViewInput) -> crate::models::Result<Tensor> {
+        let rgb = [(&self.rgb.rgb[..], self.rgb.width as usize, self.rgb.height as usize)];
+        match input {
+            ViewInput::ClipRgb => preprocess::clip_image_batch(&rgb),
+            ViewInput::ImagenetRgb => preprocess::imagenet_batch(&rgb),
+            ViewInput::Depth => preprocess::depth_batch(&[(&self.depth_m[..], self.depth_width, self.depth_height)]),
+        }
+    }
+
+    /// The view as `input` expects it, batch of one (for models outside the cache).
+    pub fn tensor(&self, input: ViewInput) -> Result<Tensor, AgentError> {
+        self.input(input).map_err(model_err)
+    }
+
+    /// The view's feature from a per-view encoder, through the cache.
+    pub fn features(&self, enc: &ViewEncoder, cache: &FeatureCache) -> Result<Feature, AgentError> {
+        let key = FeatureKey::new(&self.scene, self.node as u32, self.bucket, &enc.name);
+        let mut f = cache
+            .get_or_compute(&[key], |_| {
+                let out = enc.model.run_one(&[(enc.input_name, &self.input(enc.input)?)], enc.output_name)?;
+                crate::models::cache::split_rows(out)
+            })
+            .map_err(model_err)?;
+        f.pop().ok_or_else(|| AgentError::Failed("forward view: the encoder returned no feature".into()))
+    }
+
+    /// LSeg's pixel embeddings of the RGB view, (C, H, W) without the batch axis. Not cached:
+    /// a 512 x 112 x 112 map per view would dwarf every other cache entry.
+    pub fn pixel_embeddings(&self, lseg: &Model) -> Result<Tensor, AgentError> {
+        let rgb = [(&self.rgb.rgb[..], self.rgb.width as usize, self.rgb.height as usize)];
+        let x = preprocess::lseg_batch(&rgb).map_err(model_err)?;
+        let mut out = lseg.run_one(&[("rgb", &x)], "pixel_embeddings").map_err(model_err)?;
+        out.shape.remove(0);
+        Ok(out)
+    }
+}
