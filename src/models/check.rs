@@ -46,7 +46,9 @@ impl Mix {
 /// Plausible inputs for every input of `model`, symbolic axes from `sizes` (N, B, L, T, K).
 pub fn dummy_inputs(model: &Model, sizes: &[(&str, usize)], seed: u64) -> Result<Vec<(String, Tensor)>> {
     let mut rng = Mix(seed);
-    let size = |s: &str| sizes.iter().find(|(k, _)| *k == s).map(|(_, v)| *v).unwrap_or(2);
+    // A recurrent model's state width `S` is its own (its `vln.state_size`), not a free axis.
+    let state = model.meta("vln.state_size").and_then(|v| v.parse::<usize>().ok());
+    let size = |s: &str| sizes.iter().find(|(k, _)| *k == s).map(|(_, v)| *v).or(if s == "S" { state } else { None }).unwrap_or(2);
     let mut out = Vec::new();
     for d in &model.inputs {
         let spec = model.contract.input(&d.name).ok_or_else(|| ModelError::Invalid(d.name.clone()))?;

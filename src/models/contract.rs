@@ -106,7 +106,7 @@ impl Contract {
         let avail = |v: &[DeclaredTensor]| v.iter().map(|t| t.name.as_str()).collect::<Vec<_>>().join(", ");
         for spec in self.inputs {
             match inputs.iter().find(|d| d.name == spec.name) {
-                Some(d) => check_spec(model, spec, d)?,
+                Some(d) => check_spec(model, spec, d, &[])?,
                 None if spec.optional => {}
                 None => {
                     return Err(ModelError::MissingTensor {
@@ -129,9 +129,11 @@ impl Contract {
                 });
             }
         }
+        let in_inputs = |sym: &str| self.inputs.iter().any(|i| i.dims.iter().any(|d| matches!(d, Dim::Sym(s) if *s == sym)));
+        let own: Vec<&str> = self.outputs.iter().flat_map(|o| o.dims.iter()).filter_map(|d| if let Dim::Sym(s) = d { Some(*s) } else { None }).filter(|s| !in_inputs(s)).collect();
         for spec in self.outputs {
             match outputs.iter().find(|d| d.name == spec.name) {
-                Some(d) => check_spec(model, spec, d)?,
+                Some(d) => check_spec(model, spec, d, &own)?,
                 None => {
                     return Err(ModelError::MissingTensor {
                         model: model.into(),
@@ -147,7 +149,9 @@ impl Contract {
     }
 }
 
-fn check_spec(model: &Path, spec: &TensorSpec, d: &DeclaredTensor) -> Result<()> {
+/// `own`: symbols only outputs have (an output resolution the model decides, LSeg's H x W),
+/// which a model may declare fixed.
+fn check_spec(model: &Path, spec: &TensorSpec, d: &DeclaredTensor, own: &[&str]) -> Result<()> {
     let err = |expected: String, actual: String| ModelError::Contract {
         model: model.into(),
         tensor: spec.name.into(),
@@ -167,6 +171,7 @@ fn check_spec(model: &Path, spec: &TensorSpec, d: &DeclaredTensor) -> Result<()>
             (Dim::Fixed(_), None) => {}
             (Dim::Fixed(n), Some(m)) if n == m => {}
             (Dim::Sym(_), None) => {}
+            (Dim::Sym(s), Some(_)) if own.contains(s) => {}
             _ => return Err(shape_err()),
         }
     }

@@ -102,6 +102,10 @@ fn max_abs_diff(what: &str, a: &Tensor, b: &Tensor) -> f32 {
     worst
 }
 
+/// Contracts with no PyTorch definition in the exporter yet: OVL-MAP's four have only the
+/// stand-ins of build_models.py (no trained or released checkpoint layout to export from).
+const NOT_EXPORTED_YET: &[&str] = &["lseg_image", "ovl_waypoint", "pointgoal_policy", "ovl_velocity"];
+
 #[test]
 fn exported_checkpoints_match_pytorch_through_vln() {
     let rep = report();
@@ -109,6 +113,10 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     let modules = rep["modules"].as_array().unwrap();
     let contracts: std::collections::BTreeSet<&str> = modules.iter().map(|m| m["contract"].as_str().unwrap()).collect();
     for c in vln::agents::registry::contracts().into_iter().map(|c| c.name) {
+        if NOT_EXPORTED_YET.contains(&c) {
+            assert!(!contracts.contains(c), "{c} is exported now: drop it from NOT_EXPORTED_YET");
+            continue;
+        }
         assert!(contracts.contains(c), "no export for contract {c}: {contracts:?}");
     }
     // the trained tree: every model file a pipeline loads (stem = file name), each in a folder
