@@ -54,6 +54,9 @@ pub struct Contract {
     /// (`gmap_visited_masks` 1), as ETPNav's `masked_fill` makes them; every other output of
     /// every contract must be finite.
     pub masked_logits: bool,
+    /// Symbols whose size is the model's own (a recurrent state width, an output resolution):
+    /// a file may fix them; within one call they still bind one size.
+    pub model_sizes: &'static [&'static str],
 }
 
 impl TensorSpec {
@@ -106,7 +109,7 @@ impl Contract {
         let avail = |v: &[DeclaredTensor]| v.iter().map(|t| t.name.as_str()).collect::<Vec<_>>().join(", ");
         for spec in self.inputs {
             match inputs.iter().find(|d| d.name == spec.name) {
-                Some(d) => check_spec(model, spec, d, &[])?,
+                Some(d) => check_spec(model, spec, d, self.model_sizes)?,
                 None if spec.optional => {}
                 None => {
                     return Err(ModelError::MissingTensor {
@@ -129,11 +132,9 @@ impl Contract {
                 });
             }
         }
-        let in_inputs = |sym: &str| self.inputs.iter().any(|i| i.dims.iter().any(|d| matches!(d, Dim::Sym(s) if *s == sym)));
-        let own: Vec<&str> = self.outputs.iter().flat_map(|o| o.dims.iter()).filter_map(|d| if let Dim::Sym(s) = d { Some(*s) } else { None }).filter(|s| !in_inputs(s)).collect();
         for spec in self.outputs {
             match outputs.iter().find(|d| d.name == spec.name) {
-                Some(d) => check_spec(model, spec, d, &own)?,
+                Some(d) => check_spec(model, spec, d, self.model_sizes)?,
                 None => {
                     return Err(ModelError::MissingTensor {
                         model: model.into(),
@@ -149,8 +150,7 @@ impl Contract {
     }
 }
 
-/// `own`: symbols only outputs have (an output resolution the model decides, LSeg's H x W),
-/// which a model may declare fixed.
+/// `own`: the contract's model-sized symbols, which a file may declare fixed.
 fn check_spec(model: &Path, spec: &TensorSpec, d: &DeclaredTensor, own: &[&str]) -> Result<()> {
     let err = |expected: String, actual: String| ModelError::Contract {
         model: model.into(),

@@ -7,6 +7,7 @@ mod fuzz;
 mod support;
 mod metrics;
 mod models;
+mod ovlmap;
 mod pipelines;
 mod tables;
 mod torch_export;

@@ -30,6 +30,7 @@ pub const WAYPOINT_PREDICTOR: Contract = Contract {
     outputs: &WAYPOINT_LOGITS,
     preprocessing: "12 depth views clockwise from straight ahead; logits row = view*10 + angle bin, 12 distance bins",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const PANORAMA_ENCODER: Contract = Contract {
@@ -44,6 +45,7 @@ pub const PANORAMA_ENCODER: Contract = Contract {
     outputs: &PANO_OUT,
     preprocessing: "CLIP features, depth features average-pooled to 128, (sin,cos heading, sin,cos elevation)",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const PLANNER: Contract = Contract {
@@ -52,6 +54,7 @@ pub const PLANNER: Contract = Contract {
     outputs: &LOGITS_BN,
     preprocessing: "node 0 is the stop node; pair distances / 30; visited and padding come back -inf",
     masked_logits: true,
+    model_sizes: &[],
 };
 
 pub const CONTRACTS: &[Contract] = &[WAYPOINT_PREDICTOR, PANORAMA_ENCODER, PLANNER];

@@ -27,6 +27,7 @@ pub const LANDMARK_SCORER: Contract = Contract {
     outputs: &[t("state_features", F32, &[S("B"), F(512)]), t("scores", F32, &[S("B"), S("K")])],
     preprocessing: "CLIP text features of the instruction, CLIP image features of the view, CLIP text features of the K landmarks",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const FILD_WAYPOINT_PREDICTOR: Contract = Contract {
@@ -39,6 +40,7 @@ pub const FILD_WAYPOINT_PREDICTOR: Contract = Contract {
     outputs: &WAYPOINT_LOGITS,
     preprocessing: "DINOv2 features, depth features, landmark feature F_U (Eq. 6) per view, order as waypoint_predictor",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const FILD_PLANNER: Contract = Contract {
@@ -47,6 +49,7 @@ pub const FILD_PLANNER: Contract = Contract {
     outputs: &LOGITS_BN,
     preprocessing: "planner inputs plus each node's landmark feature (mean of its views' F_U)",
     masked_logits: true,
+    model_sizes: &[],
 };
 
 pub const CONTRACTS: &[Contract] = &[LANDMARK_SCORER, FILD_WAYPOINT_PREDICTOR, FILD_PLANNER];

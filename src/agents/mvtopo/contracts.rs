@@ -20,6 +20,7 @@ pub const MVTOPO_FUSION: Contract = Contract {
     outputs: &[t("visual", F32, &[S("N"), F(768)])],
     preprocessing: "clip_image, depth_encoder and semantic_encoder outputs of one view (MV-Topo Eq. 1-3)",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const MVTOPO_PANORAMA_ENCODER: Contract = Contract {
@@ -28,6 +29,7 @@ pub const MVTOPO_PANORAMA_ENCODER: Contract = Contract {
     outputs: &PANO_OUT,
     preprocessing: "mvtopo_fusion outputs per token, angles as panorama_encoder",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const CONTRACTS: &[Contract] = &[MVTOPO_FUSION, MVTOPO_PANORAMA_ENCODER];

@@ -22,6 +22,7 @@ pub const LSEG_IMAGE: Contract = Contract {
     outputs: &[t("pixel_embeddings", F32, &[S("N"), F(512), S("H"), S("W")])],
     preprocessing: "RGB bilinear to 224x224, /255, LSeg mean/std 0.5, NCHW; output cell (r, c) of H x W covers image rows r*224/H.. and columns c*224/W.. (LSeg: H = W = 112)",
     masked_logits: false,
+    model_sizes: &["H", "W"],
 };
 
 /// Instruction attention over the map (text as K and V, map cells as Q), region pooling, the
@@ -46,6 +47,7 @@ pub const OVL_WAYPOINT: Contract = Contract {
     ],
     preprocessing: "map: G x G tokens over the map's extent centred on the agent, row 0 ahead, column 0 left, each the mean of its observed cells (mask 1 if any); text: text_encoder; rgb: clip_image of the forward view; depth: depth_encoder; waypoint = (forward, left) metres in the agent frame; variants: no-attention (mean-pooled map), rgbd (no map inputs, Table III row 1)",
     masked_logits: false,
+    model_sizes: &["S"],
 };
 
 /// DD-PPO's point-goal policy (Wijmans et al. 2020) as the R2R-CE executor (Sec. III-D).
@@ -60,6 +62,7 @@ pub const POINTGOAL_POLICY: Contract = Contract {
     outputs: &[t("logits", F32, &[S("B"), F(4)]), t("rnn_state_out", F32, &[S("B"), S("S")])],
     preprocessing: "depth as depth_encoder; pointgoal = (distance m, angle rad, counter-clockwise positive) as habitat's PointGoalWithGPSCompass polar sensor; prev_action 0 at the start, else 1 + the action index; logits over STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT (habitat's order)",
     masked_logits: false,
+    model_sizes: &["S"],
 };
 
 /// The low-level LSTM of Eq. 10-11: velocity commands and the sub-goal's stop (Robo-VLN).
@@ -81,6 +84,7 @@ pub const OVL_VELOCITY: Contract = Contract {
     ],
     preprocessing: "subgoal = the high-level command a_t^h as (distance m, angle rad) to the current sub-goal; velocity = sigmoid outputs (linear, angular) in [0, 1], mapped linearly onto the action space's lin_vel_range and ang_vel_range; prev_velocity = the previous step's velocity output (0 at the start); stop_prob: the sub-goal is reached",
     masked_logits: false,
+    model_sizes: &["S"],
 };
 
 pub const CONTRACTS: &[Contract] = &[LSEG_IMAGE, OVL_WAYPOINT, POINTGOAL_POLICY, OVL_VELOCITY];

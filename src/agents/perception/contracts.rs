@@ -16,6 +16,7 @@ pub const CLIP_IMAGE: Contract = Contract {
     outputs: &[t("image_features", F32, &[S("N"), F(512)])],
     preprocessing: "RGB resized (bilinear) to 224x224, /255, CLIP mean/std, NCHW",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const CLIP_TEXT: Contract = Contract {
@@ -24,6 +25,7 @@ pub const CLIP_TEXT: Contract = Contract {
     outputs: &[t("text_features", F32, &[S("N"), F(512)])],
     preprocessing: "CLIP BPE <|startoftext|> .. <|endoftext|>, padded with 0 to 77",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const DEPTH_ENCODER: Contract = Contract {
@@ -32,6 +34,7 @@ pub const DEPTH_ENCODER: Contract = Contract {
     outputs: &[t("depth_features", F32, &[S("N"), F(128), F(4), F(4)])],
     preprocessing: "depth (m) resized (bilinear) to 256x256, clipped to [0,10] m, /10, NHWC",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const TEXT_ENCODER: Contract = Contract {
@@ -40,6 +43,7 @@ pub const TEXT_ENCODER: Contract = Contract {
     outputs: &[t("text_embeds", F32, &[S("B"), S("T"), F(768)])],
     preprocessing: "BERT WordPiece [CLS] .. [SEP] (R2R, T<=80) or XLM-R <s> .. </s> (RxR, T<=200), mask 1/0",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const SEMANTIC_ENCODER: Contract = Contract {
@@ -48,6 +52,7 @@ pub const SEMANTIC_ENCODER: Contract = Contract {
     outputs: &[t("semantic_features", F32, &[S("N"), F(64), F(14), F(14)])],
     preprocessing: "RGB resized (bilinear) to 224x224, /255, ImageNet mean/std, NCHW",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 pub const DINOV2: Contract = Contract {
@@ -56,6 +61,7 @@ pub const DINOV2: Contract = Contract {
     outputs: &[t("image_features", F32, &[S("N"), F(768)])],
     preprocessing: "RGB resized (bilinear) to 224x224, /255, ImageNet mean/std; output = mean of patch tokens",
     masked_logits: false,
+    model_sizes: &[],
 };
 
 /// Every contract of the shared encoders.
