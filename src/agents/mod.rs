@@ -42,6 +42,10 @@ pub enum AgentError {
     Model(#[from] crate::models::ModelError),
     #[error("{0}")]
     Failed(String),
+    #[error(transparent)]
+    ActionSpace(#[from] crate::env::ActionSpaceMismatch),
+    #[error(transparent)]
+    Env(#[from] crate::env::replay::EnvError),
 }
 
 pub trait Agent {

@@ -3,5 +3,7 @@
 
 pub mod motion;
 pub mod replay;
+pub mod velocity;
 
 pub use replay::{Action, EndReason, Observation, ReplayEnv};
+pub use velocity::{ActionSpace, ActionSpaceMismatch, VelocityControl};

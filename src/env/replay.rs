@@ -1,6 +1,7 @@
 //! One episode in a scene capture: pose, actions, collisions, observations, the trace.
 
 use super::motion::try_step;
+use super::velocity::{move_with_velocity, ActionSpace, ActionSpaceMismatch};
 use crate::format::capture::SceneCapture;
 use crate::format::cubemap::{Channels, CubeFaces, PinholeView};
 use crate::format::episodes::Episode;
@@ -47,6 +48,11 @@ pub enum EnvError {
     Format(#[from] FormatError),
     #[error("episode {episode}: {reason}")]
     Episode { episode: String, reason: String },
+    #[error(transparent)]
+    ActionSpace(#[from] ActionSpaceMismatch),
+    /// A velocity command outside habitat's [-1, 1] (or not a number).
+    #[error("velocity command ({linear}, {angular}): both must be finite and in [-1, 1]")]
+    Command { linear: f64, angular: f64 },
 }
 
 pub struct ReplayEnv<'a> {
@@ -64,6 +70,17 @@ pub struct ReplayEnv<'a> {
     ended: Option<EndReason>,
     cube: Option<(usize, CubeFaces)>,
     cube_decodes: usize,
+    action_space: ActionSpace,
+    /// The dataset the episode comes from, for action space errors.
+    dataset: String,
+    /// Habitat commands [linear, angular] of a velocity episode, one per step.
+    velocity_commands: Vec<[f64; 2]>,
+    /// Headings after reset and after every velocity step (discrete headings follow from
+    /// the actions).
+    headings: Vec<f64>,
+    /// A discrete action sent to a velocity episode: the episode ended there, and the runner
+    /// reports this instead of scoring it.
+    misuse: Option<ActionSpaceMismatch>,
 }
 
 impl<'a> ReplayEnv<'a> {
@@ -86,7 +103,57 @@ impl<'a> ReplayEnv<'a> {
             ended: None,
             cube: None,
             cube_decodes: 0,
+            action_space: ActionSpace::Discrete,
+            dataset: String::new(),
+            velocity_commands: Vec::new(),
+            headings: vec![pose.heading],
+            misuse: None,
         })
+    }
+
+    /// [`ReplayEnv::reset`] for an episode of `dataset`, whose agent acts in `action_space`.
+    pub fn reset_in(capture: &'a SceneCapture, episode: &Episode, max_steps: usize, dataset: &str, action_space: ActionSpace) -> Result<Self, EnvError> {
+        let mut env = Self::reset(capture, episode, max_steps)?;
+        env.dataset = dataset.to_string();
+        env.action_space = action_space;
+        Ok(env)
+    }
+
+    pub fn action_space(&self) -> &ActionSpace {
+        &self.action_space
+    }
+
+    /// An error unless the episode takes discrete actions: what a discrete agent or controller
+    /// checks before acting. `who` names it in the message.
+    pub fn require_discrete(&self, who: &str) -> Result<(), ActionSpaceMismatch> {
+        if self.action_space.is_discrete() {
+            return Ok(());
+        }
+        Err(self.mismatch(who, "discrete"))
+    }
+
+    /// An error unless the episode takes velocity commands: what a velocity agent or
+    /// controller checks before acting.
+    pub fn require_velocity(&self, who: &str) -> Result<&super::velocity::VelocityControl, ActionSpaceMismatch> {
+        self.action_space.velocity().ok_or_else(|| self.mismatch(who, "velocity"))
+    }
+
+    fn mismatch(&self, who: &str, wanted: &str) -> ActionSpaceMismatch {
+        ActionSpaceMismatch { who: who.into(), wanted: wanted.into(), dataset: if self.dataset.is_empty() { "(unnamed)".into() } else { self.dataset.clone() }, found: self.action_space.describe() }
+    }
+
+    /// The discrete action sent to this velocity episode, if one was.
+    pub fn misuse(&self) -> Option<&ActionSpaceMismatch> {
+        self.misuse.as_ref()
+    }
+
+    pub fn velocity_commands(&self) -> &[[f64; 2]] {
+        &self.velocity_commands
+    }
+
+    /// Headings after reset and after every velocity step.
+    pub fn velocity_headings(&self) -> &[f64] {
+        &self.headings
     }
 
     pub fn pose(&self) -> Pose {
@@ -127,6 +194,12 @@ impl<'a> ReplayEnv<'a> {
         if self.ended.is_some() {
             return false;
         }
+        if !self.action_space.is_discrete() {
+            // Never a silent discrete step in a velocity episode: end it and keep why.
+            self.misuse = Some(self.mismatch(&format!("the agent (it sent {action:?})"), "discrete"));
+            self.ended = Some(EndReason::AgentEnded);
+            return false;
+        }
         self.actions.push(action);
         self.steps += 1;
         let mut collided = false;
@@ -154,6 +227,45 @@ impl<'a> ReplayEnv<'a> {
             self.ended = Some(EndReason::StepLimit);
         }
         collided
+    }
+
+    /// One habitat `VelocityAction` step: `linear` and `angular` in [-1, 1] are scaled onto the
+    /// action space's ranges; both speeds under their thresholds is STOP; otherwise the pose is
+    /// integrated over the time step (explicit Euler) and the end position goes through the
+    /// navmesh filter (`try_step`, sliding as the profile says). Returns whether it collided:
+    /// the filter moved the agent less than the integration did (habitat's rule). One command
+    /// is one step. Commands after the episode ended are ignored.
+    pub fn step_velocity(&mut self, linear: f64, angular: f64) -> Result<bool, EnvError> {
+        let Some(control) = self.action_space.velocity().copied() else {
+            return Err(self.mismatch("a velocity command (step_velocity)", "velocity").into());
+        };
+        if !(linear.is_finite() && angular.is_finite() && linear.abs() <= 1.0 && angular.abs() <= 1.0) {
+            return Err(EnvError::Command { linear, angular });
+        }
+        if self.ended.is_some() {
+            return Ok(false);
+        }
+        self.velocity_commands.push([linear, angular]);
+        self.steps += 1;
+        let (v, w_deg) = control.velocities(linear, angular);
+        let mut collided = false;
+        if control.is_stop(v, w_deg) {
+            self.stopped = true;
+            self.ended = Some(EndReason::Stopped);
+        } else {
+            let (pose, hit) = move_with_velocity(self.map, self.pose, &control, v, w_deg, self.profile.allow_sliding);
+            collided = hit;
+            if hit {
+                self.collisions += 1;
+            }
+            self.pose = pose;
+        }
+        self.positions.push(self.pose.position);
+        self.headings.push(self.pose.heading);
+        if self.ended.is_none() && self.steps >= self.max_steps {
+            self.ended = Some(EndReason::StepLimit);
+        }
+        Ok(collided)
     }
 
     /// End the episode without STOP (the agent has nothing more to do).
