@@ -205,7 +205,7 @@ fn geodesic(files: &[PathBuf], scenes: Option<&Path>, points: usize, seed: u64, 
         files_labels.push(label.clone());
         for ep in set.episodes {
             total += 1;
-            let cap = vln::format::validate::capture_for(&dir, &ep.scene_id, &set.info.dataset);
+            let cap = vln::format::validate::capture_for(&dir, &ep.scene_id, &set.info.profile.name);
             if !captures.contains_key(&cap) {
                 captures.insert(cap.clone(), SceneCapture::open(&cap)?);
             }

@@ -1,6 +1,7 @@
 //! Episodes: the VLN-CE episode fields (R2R-CE / RxR-CE json.gz and their `_gt` files) plus
 //! FILD-Nav's landmark annotations, one episodes file per dataset split.
 
+use crate::env::velocity::ActionSpace;
 use crate::geometry::Point3;
 use serde::{Deserialize, Serialize};
 
@@ -79,6 +80,10 @@ pub struct DatasetInfo {
     pub episode_count: usize,
     /// Free-form provenance ("vln-synth seed 7", "R2R-CE v1-3 converted").
     pub source: String,
+    /// How the agent acts (absent: VLN-CE's discrete actions). Robo-VLN's episodes use
+    /// habitat's velocity control.
+    #[serde(default, skip_serializing_if = "ActionSpace::is_discrete")]
+    pub action_space: ActionSpace,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -104,12 +109,30 @@ mod io {
         }
     }
 
+    /// The JSON schema written with a file's dataset info. A discrete file's schema leaves the
+    /// `action_space` property (and the types only it uses) out, so that files without one are
+    /// byte for byte what a vln before action spaces wrote; a velocity file's schema has it.
+    fn dataset_info_schema(info: &DatasetInfo) -> Vec<u8> {
+        // Edited as a `Schema`, whose serializer orders the keywords as `McapOut::write_json` does.
+        let mut schema = schemars::schema_for!(DatasetInfo);
+        if info.action_space.is_discrete() {
+            if let Some(props) = schema.get_mut("properties").and_then(|p| p.as_object_mut()) {
+                props.remove("action_space");
+            }
+            if let Some(defs) = schema.get_mut("$defs").and_then(|d| d.as_object_mut()) {
+                defs.remove("ActionSpace");
+                defs.remove("VelocityControl");
+            }
+        }
+        serde_json::to_vec(&schema).unwrap_or_default()
+    }
+
     impl EpisodeSet {
         /// Write as MCAP: dataset info, then per episode its JSON record and its start, goal,
         /// reference path and dense ground-truth path as foxglove poses, all at the episode's time.
         pub fn write(&self, path: &Path) -> Result<(), FormatError> {
             let mut out = McapOut::create(path, EPISODES_PROFILE, false)?;
-            out.write_json(DATASET_INFO, "vln.DatasetInfo", STATIC_TIME_NS, &self.info)?;
+            out.write_json_with_schema(DATASET_INFO, "vln.DatasetInfo", &dataset_info_schema(&self.info), STATIC_TIME_NS, &self.info)?;
             for (k, ep) in self.episodes.iter().enumerate() {
                 let t = EPISODE_T0_NS + k as u64 * EPISODE_DT_NS;
                 out.write_json(EPISODE, "vln.Episode", t, ep)?;
@@ -135,6 +158,7 @@ mod io {
                 return Err(FormatError::bad(path, DATASET_INFO, format!("format_version {} (this vln reads {FORMAT_VERSION})", info.format_version)));
             }
             info.profile.check().map_err(|e| FormatError::bad(path, format!("{DATASET_INFO} profile"), e))?;
+            info.action_space.check().map_err(|e| FormatError::bad(path, format!("{DATASET_INFO} action_space"), e))?;
             let episode_channel = file.require_topic(EPISODE)?;
             // Not preallocated from `episode_count`: the file's claim is checked against what it holds.
             let mut episodes = Vec::new();

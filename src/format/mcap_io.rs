@@ -98,6 +98,14 @@ impl McapOut {
         self.write_raw(id, log_time, &data)
     }
 
+    /// [`McapOut::write_json`] with the schema given (a type's schema trimmed to what a file
+    /// holds).
+    pub fn write_json_with_schema<T: Serialize>(&mut self, topic: &str, schema_name: &str, schema: &[u8], log_time: u64, value: &T) -> Result<(), FormatError> {
+        let id = self.channel(topic, schema_name, "jsonschema", schema, "json")?;
+        let data = serde_json::to_vec(value).map_err(|e| FormatError::bad(&self.path, topic, e))?;
+        self.write_raw(id, log_time, &data)
+    }
+
     /// Ends the current chunk, so the next message starts a new one.
     pub fn end_chunk(&mut self) -> Result<(), FormatError> {
         self.writer.flush().map_err(mcap_err(&self.path))

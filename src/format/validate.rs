@@ -30,8 +30,11 @@ pub fn default_scenes_dir(episodes_file: &Path) -> PathBuf {
     episodes_file.parent().and_then(Path::parent).unwrap_or(Path::new(".")).join("scenes")
 }
 
-pub fn capture_for(scenes_dir: &Path, scene_id: &str, dataset: &str) -> PathBuf {
-    scenes_dir.join(capture_file_name(scene_id, dataset))
+/// A scene's capture under a sensor profile: `<scenes_dir>/<scene_id>.<profile>.mcap`. Files
+/// are named by profile, not dataset, so datasets with equal sensors (Robo-VLN and R2R-CE)
+/// share captures; the bundled datasets name their profiles (`r2r-ce`, `rxr-ce`).
+pub fn capture_for(scenes_dir: &Path, scene_id: &str, profile: &str) -> PathBuf {
+    scenes_dir.join(capture_file_name(scene_id, profile))
 }
 
 /// Decode every lattice node's observations and check their sizes.
@@ -70,7 +73,7 @@ pub fn validate_episodes(path: &Path, scenes_dir: &Path, decode_observations: bo
     for ep in &set.episodes {
         let record = format!("episode {}", ep.episode_id);
         if !captures.contains_key(&ep.scene_id) {
-            let cpath = capture_for(scenes_dir, &ep.scene_id, &set.info.dataset);
+            let cpath = capture_for(scenes_dir, &ep.scene_id, &set.info.profile.name);
             if !cpath.exists() {
                 return Err(FormatError::bad(path, record, format!("scene `{}` has no capture at {}", ep.scene_id, cpath.display())));
             }

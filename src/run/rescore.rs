@@ -143,7 +143,7 @@ pub fn rescore(episodes_path: &Path, scenes_dir: &Path, predictions: &Path, scor
         };
         matched.insert(key);
         if !captures.contains_key(&ep.scene_id) {
-            let p = capture_for(scenes_dir, &ep.scene_id, &set.info.dataset);
+            let p = capture_for(scenes_dir, &ep.scene_id, &set.info.profile.name);
             captures.insert(ep.scene_id.clone(), SceneCapture::open(&p)?);
         }
         let cap = &captures[&ep.scene_id];

@@ -268,7 +268,7 @@ pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathB
         for ep in set.episodes.iter().filter(|e| cfg.episodes.ids.is_empty() || cfg.episodes.ids.contains(&e.episode_id)).take(limit) {
             let key = (set.info.dataset.clone(), ep.scene_id.clone());
             if !captures.contains_key(&key) {
-                let path = capture_for(&scenes_dir, &ep.scene_id, &set.info.dataset);
+                let path = capture_for(&scenes_dir, &ep.scene_id, &set.info.profile.name);
                 if !path.exists() {
                     return Err(FormatError::bad(file, format!("episode {}", ep.episode_id), format!("scene capture {} not found (run `bash scripts/setup.sh`)", path.display())).into());
                 }

@@ -445,7 +445,7 @@ pub fn write_steps(episodes_path: &Path, scenes: Option<&Path>, out: &Path, opts
     let mut captures: BTreeMap<String, SceneCapture> = BTreeMap::new();
     for ep in &episodes {
         if !captures.contains_key(&ep.scene_id) {
-            let c = SceneCapture::open(&capture_for(&scenes_dir, &ep.scene_id, &set.info.dataset))?;
+            let c = SceneCapture::open(&capture_for(&scenes_dir, &ep.scene_id, &set.info.profile.name))?;
             c.check_serves(episodes_path, &ep.episode_id, &ep.scene_id, &set.info.profile)?;
             captures.insert(ep.scene_id.clone(), c);
         }

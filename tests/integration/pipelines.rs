@@ -172,7 +172,7 @@ fn landmark_tracker_advances_in_order_along_the_ground_truth_path() {
     let chromatic = ["red", "blue", "green", "yellow", "orange", "purple"];
     let (mut scripted, mut reached, mut advances, mut near) = (0, 0, 0, 0);
     for ep in &set.episodes {
-        let cap = SceneCapture::open(&capture_for(&tiny_data().join("scenes"), &ep.scene_id, &set.info.dataset)).unwrap();
+        let cap = SceneCapture::open(&capture_for(&tiny_data().join("scenes"), &ep.scene_id, &set.info.profile.name)).unwrap();
         let layout = vln::synth::dataset::build_scene(&plan, &ep.scene_id, cap.profile()).unwrap().layout;
         let pos = path_positions(&cap, ep);
         // objects passed within 1.5 m, by the position of closest approach
