@@ -167,6 +167,7 @@ mod tests {
             trajectory: vec![[0.0, 0.0, 0.0]],
             headings: vec![0.0],
             actions: vec![Action::Stop],
+            velocity_commands: Vec::new(),
             agent: serde_json::Value::Null,
         }
     }

@@ -146,6 +146,10 @@ pub struct EpisodeRecord {
     pub trajectory: Vec<Point3>,
     pub headings: Vec<f64>,
     pub actions: Vec<Action>,
+    /// A velocity episode's habitat commands `[linear, angular]` in [-1, 1], one per step
+    /// (`actions` is empty then); absent for discrete episodes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub velocity_commands: Vec<[f64; 2]>,
     /// Agent-specific trace (graphs, chosen goals); null for the reference agents.
     #[serde(default)]
     pub agent: serde_json::Value,
@@ -168,6 +172,7 @@ impl EpisodeRecord {
             trajectory: Vec::new(),
             headings: Vec::new(),
             actions: Vec::new(),
+            velocity_commands: Vec::new(),
             agent: serde_json::Value::Null,
         }
     }

@@ -80,6 +80,7 @@ struct Job<'a> {
     split: &'a str,
     file: &'a std::path::Path,
     episode: &'a Episode,
+    action_space: crate::env::ActionSpace,
 }
 
 impl Job<'_> {
@@ -110,11 +111,14 @@ fn run_episode(cfg: &EvalConfig, config_hash: &str, factory: &dyn AgentFactory, 
         record.excluded = Some("goal unreachable from the start".into());
         return Ok(record);
     }
-    let mut env = ReplayEnv::reset(capture, ep, cfg.metrics.max_steps)?;
+    let mut env = ReplayEnv::reset_in(capture, ep, cfg.metrics.max_steps, job.dataset, job.action_space)?;
     let ctx = EpisodeContext { episode: ep, goal_field: &field, seed: derive_seed(cfg.seed, &format!("{}/{}/{}", job.dataset, job.split, ep.episode_id)) };
     let mut agent = factory.new_agent()?;
     let mut headings = vec![env.pose().heading];
     record.agent = agent.run(&mut env, &ctx)?;
+    if let Some(m) = env.misuse() {
+        return Err(AgentError::ActionSpace(m.clone()).into());
+    }
     env.end();
     let trace = env.trace();
     // Headings after each action follow from the actions; recompute them for the record.
@@ -134,8 +138,10 @@ fn run_episode(cfg: &EvalConfig, config_hash: &str, factory: &dyn AgentFactory, 
     }
     record.end_reason = env.end_reason();
     record.trajectory = trace.positions;
-    record.headings = headings;
+    // A velocity episode's headings are not a function of its commands' names: the env keeps them.
+    record.headings = if env.action_space().is_discrete() { headings } else { env.velocity_headings().to_vec() };
     record.actions = env.actions().to_vec();
+    record.velocity_commands = env.velocity_commands().to_vec();
     Ok(record)
 }
 
@@ -174,14 +180,14 @@ fn plan<'a>(cfg: &EvalConfig, sets: &'a [(PathBuf, EpisodeSet, String)]) -> Resu
         for ep in chosen {
             let key = (set.info.dataset.clone(), ep.scene_id.clone());
             if let std::collections::btree_map::Entry::Vacant(slot) = captures.entry(key.clone()) {
-                let path = capture_for(&scenes_dir, &ep.scene_id, &set.info.dataset);
+                let path = capture_for(&scenes_dir, &ep.scene_id, &set.info.profile.name);
                 if !path.exists() {
                     return Err(FormatError::bad(file, format!("episode {}", ep.episode_id), format!("scene capture {} not found (run `bash scripts/setup.sh` to regenerate the bundled captures)", path.display())).into());
                 }
                 slot.insert(SceneCapture::open(&path)?);
             }
             captures[&key].check_serves(file, &ep.episode_id, &ep.scene_id, &set.info.profile)?;
-            jobs.push(Job { order: jobs.len(), dataset: &set.info.dataset, split: &set.info.split, file, episode: ep });
+            jobs.push(Job { order: jobs.len(), dataset: &set.info.dataset, split: &set.info.split, file, episode: ep, action_space: set.info.action_space });
         }
     }
     Ok(Plan { jobs, captures })
