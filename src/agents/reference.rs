@@ -2,6 +2,7 @@
 //! `oracle` (greedy geodesic follower), `random` (VLN-CE's random baseline) and `forward`.
 
 use super::control::geodesic::step_toward;
+use super::control::velocity::{drive_toward, VelocityOracle};
 use super::{Agent, AgentError, AgentFactory, EpisodeContext};
 use crate::env::{Action, ReplayEnv};
 use rand::{Rng, SeedableRng};
@@ -12,7 +13,7 @@ use super::registry::{AgentSpec, OptionSpec};
 
 pub const ORACLE: AgentSpec = AgentSpec {
     name: "oracle",
-    about: "greedy geodesic follower to the goal (habitat's shortest-path follower); checks the harness",
+    about: "greedy geodesic follower to the goal (habitat's shortest-path follower; on velocity episodes, pure pursuit of the geodesic path); checks the harness",
     options: &[&[OptionSpec { key: "stop_distance", default: "0.25", about: "STOP within this geodesic distance of the goal, metres, in (0, 3)" }]],
     contracts: &[],
     build: |o, _| Ok(Box::new(OracleFactory::from_options(o)?)),
@@ -71,6 +72,15 @@ struct Oracle {
 
 impl Agent for Oracle {
     fn run(&mut self, env: &mut ReplayEnv, ctx: &EpisodeContext) -> Result<serde_json::Value, AgentError> {
+        if let Some(control) = env.action_space().velocity().copied() {
+            // Velocity episodes (Robo-VLN): pure pursuit of the geodesic path, then the zero
+            // command, which is habitat's STOP, within the stop distance or where it got stuck.
+            let v = VelocityOracle::default();
+            drive_toward(env, ctx.goal_field, self.stop_distance, v.lookahead)?;
+            let (linear, angular) = control.stop_command();
+            env.step_velocity(linear, angular)?;
+            return Ok(serde_json::Value::Null);
+        }
         while !env.is_done() {
             if ctx.goal_field.distance(env.pose().position) <= self.stop_distance || !step_toward(env, ctx.goal_field) {
                 // At the goal, or nowhere closer: as near as the action space gets.
@@ -114,6 +124,7 @@ struct RandomAgent {
 
 impl Agent for RandomAgent {
     fn run(&mut self, env: &mut ReplayEnv, ctx: &EpisodeContext) -> Result<serde_json::Value, AgentError> {
+        env.require_discrete("agent `random`")?;
         let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
         let actions = [Action::MoveForward, Action::TurnLeft, Action::TurnRight, Action::Stop];
         while !env.is_done() {
@@ -149,6 +160,7 @@ struct ForwardAgent;
 
 impl Agent for ForwardAgent {
     fn run(&mut self, env: &mut ReplayEnv, _ctx: &EpisodeContext) -> Result<serde_json::Value, AgentError> {
+        env.require_discrete("agent `forward`")?;
         while !env.is_done() {
             if env.step(Action::MoveForward) {
                 env.step(Action::Stop);

@@ -68,7 +68,8 @@ impl Controller for GeodesicFollower {
     fn name(&self) -> &str {
         "geodesic"
     }
-    fn start(&self, _env: &ReplayEnv, _ctx: &EpisodeContext) -> Result<Box<dyn EpisodeController>, AgentError> {
+    fn start(&self, env: &ReplayEnv, _ctx: &EpisodeContext) -> Result<Box<dyn EpisodeController>, AgentError> {
+        env.require_discrete("controller `geodesic`")?;
         Ok(Box::new(self.clone()))
     }
 }

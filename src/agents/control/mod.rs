@@ -5,10 +5,13 @@
 //! * `rotate-forward`: ETPNav's turn-then-forward control with its tryout on collisions
 //!   (`rotate_forward`);
 //! * `geodesic`: an oracle that follows the geodesic shortest path to each target with the
-//!   action space's best step (`geodesic`), to separate a planner's choices from the control.
+//!   action space's best step (`geodesic`), to separate a planner's choices from the control;
+//! * `velocity-oracle`: the same oracle for velocity action spaces (Robo-VLN): pure pursuit
+//!   of the geodesic path with habitat velocity commands (`velocity`).
 
 pub mod geodesic;
 pub mod rotate_forward;
+pub mod velocity;
 
 use super::{AgentError, EpisodeContext};
 use crate::env::ReplayEnv;
@@ -41,6 +44,7 @@ pub fn from_name(name: &str, tryout: Option<bool>) -> Result<Box<dyn Controller>
     match name {
         "rotate-forward" => Ok(Box::new(rotate_forward::RotateForward { tryout })),
         "geodesic" => Ok(Box::new(geodesic::GeodesicFollower::default())),
-        other => Err(super::options::opt_err("controller", format!("`{other}`: expected \"rotate-forward\" or \"geodesic\""))),
+        "velocity-oracle" => Ok(Box::new(velocity::VelocityOracle::default())),
+        other => Err(super::options::opt_err("controller", format!("`{other}`: expected \"rotate-forward\", \"geodesic\" or \"velocity-oracle\""))),
     }
 }

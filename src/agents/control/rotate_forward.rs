@@ -21,6 +21,7 @@ impl Controller for RotateForward {
         "rotate-forward"
     }
     fn start(&self, env: &ReplayEnv, ctx: &EpisodeContext) -> Result<Box<dyn EpisodeController>, AgentError> {
+        env.require_discrete("controller `rotate-forward`")?;
         // The tryout's side is ETPNav's random.choice: drawn from the episode's seeded rng.
         Ok(Box::new(EpisodeRotateForward { tryout: self.tryout.unwrap_or(!env.profile().allow_sliding), rng: ChaCha8Rng::seed_from_u64(ctx.seed) }))
     }
