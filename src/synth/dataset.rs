@@ -34,6 +34,8 @@ pub enum SynthError {
     Scene { scene: String, reason: String },
     #[error("split {dataset}/{split}: only {found} of {wanted} trajectories in the distance range {min}-{max} m could be sampled")]
     TooFewTrajectories { dataset: String, split: String, found: usize, wanted: usize, min: f64, max: f64 },
+    #[error("split {dataset}/{split}: its source split {from}/{split} was not built before it")]
+    NoSource { dataset: String, split: String, from: String },
 }
 
 /// One scene under one profile, with what episode sampling needs.
@@ -210,7 +212,8 @@ fn sample_trajectories(
         }
         let Some(field) = caches[si].field(b) else { continue };
         let geodesic = field.distance(graph.viewpoints[a].position);
-        if !(geodesic >= split.min_distance && geodesic <= split.max_distance) {
+        let (min_distance, max_distance) = split.distance_range();
+        if !(geodesic >= min_distance && geodesic <= max_distance) {
             continue;
         }
         let Some(vps) = graph_path(graph, a, b) else { continue };
@@ -240,8 +243,8 @@ fn sample_trajectories(
             split: split.split.clone(),
             found: out.len(),
             wanted: split.trajectories,
-            min: split.min_distance,
-            max: split.max_distance,
+            min: split.distance_range().0,
+            max: split.distance_range().1,
         });
     }
     Ok(out)
@@ -290,8 +293,20 @@ pub fn build_split(
         languages: split.languages.clone(),
         episode_count: episodes.len(),
         source: format!("vln-synth seed {}", plan.seed),
+        action_space: split.action_space(),
     };
     Ok(EpisodeSet { info, episodes })
+}
+
+/// A split with `from`: the source split's episodes as they are, under this split's dataset
+/// and action space (Robo-VLN's episodes are R2R's paths in the same scenes, with the same
+/// sensors, so the source's captures serve them).
+pub fn derive_split(plan: &SynthPlan, split: &SplitPlan, source: &EpisodeSet) -> EpisodeSet {
+    let mut info = source.info.clone();
+    info.dataset = split.dataset.clone();
+    info.action_space = split.action_space();
+    info.source = format!("vln-synth seed {}, the episodes of {}/{}", plan.seed, source.info.dataset, source.info.split);
+    EpisodeSet { info, episodes: source.episodes.clone() }
 }
 
 /// What `vln synth` wrote.
@@ -341,13 +356,25 @@ pub fn synthesize(plan: &SynthPlan, out: &Path, outputs: Outputs, on_scene: &dyn
         return Ok(report);
     }
     let mut used = BTreeSet::new();
+    let mut sets: BTreeMap<(String, String), EpisodeSet> = BTreeMap::new();
     for split in &plan.splits {
-        let scenes: Vec<&BuiltScene> = split.scenes.iter().filter_map(|s| built.get(&(s.clone(), split.dataset.clone()))).collect();
-        let set = build_split(plan, split, &scenes, &mut used)?;
+        let set = if let Some(from) = &split.from {
+            let key = (from.clone(), split.split.clone());
+            let source = sets.get(&key).ok_or_else(|| SynthError::NoSource { dataset: split.dataset.clone(), split: split.split.clone(), from: from.clone() })?;
+            derive_split(plan, split, source)
+        } else {
+            let scenes: Vec<&BuiltScene> = split.scenes.iter().filter_map(|s| built.get(&(s.clone(), split.dataset.clone()))).collect();
+            build_split(plan, split, &scenes, &mut used)?
+        };
         let path = episodes_path(out, &split.dataset, &split.split);
         set.write(&path)?;
         report.episodes += set.episodes.len();
         report.episode_files.push(path);
+        // Kept only while a later split derives from it.
+        let key = (split.dataset.clone(), split.split.clone());
+        if plan.splits.iter().any(|s| s.from.as_ref() == Some(&key.0) && s.split == key.1) {
+            sets.insert(key, set);
+        }
     }
     Ok(report)
 }

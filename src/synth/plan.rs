@@ -47,17 +47,42 @@ impl ApartmentPlan {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SplitPlan {
-    /// "r2r-ce" or "rxr-ce": also names the sensor profile.
+    /// "r2r-ce" or "rxr-ce": also names the sensor profile. A split with `from` names its own
+    /// dataset ("robo-vln") and takes its source's profile.
     pub dataset: String,
     pub split: String,
+    #[serde(default)]
     pub scenes: Vec<String>,
     /// Number of reference trajectories; each gets one episode per language.
+    #[serde(default)]
     pub trajectories: usize,
     #[serde(default = "default_languages")]
     pub languages: Vec<String>,
     /// Accepted geodesic start-goal distance range, metres.
-    pub min_distance: f64,
-    pub max_distance: f64,
+    #[serde(default)]
+    pub min_distance: Option<f64>,
+    #[serde(default)]
+    pub max_distance: Option<f64>,
+    /// A split derived from another dataset's split of the same name, earlier in the plan: its
+    /// episodes as they are (same scenes, captures and paths), under this split's dataset and
+    /// action space. Robo-VLN's episodes are R2R's paths: `from = "r2r-ce"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<String>,
+    /// The agent's action space: "discrete" (the default), "velocity" (habitat-lab's
+    /// VelocityAction defaults) or "robo-vln" (Robo-VLN's velocity settings).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_space: Option<String>,
+}
+
+impl SplitPlan {
+    /// The accepted geodesic distance range (checked present when the plan was loaded).
+    pub fn distance_range(&self) -> (f64, f64) {
+        (self.min_distance.unwrap_or(0.0), self.max_distance.unwrap_or(f64::INFINITY))
+    }
+
+    pub fn action_space(&self) -> crate::env::ActionSpace {
+        self.action_space.as_deref().and_then(crate::env::ActionSpace::by_name).unwrap_or_default()
+    }
 }
 
 fn default_face_size() -> u32 {
@@ -93,14 +118,26 @@ impl SynthPlan {
     }
 
     fn check(&self) -> Result<(), String> {
-        for s in &self.splits {
+        for (k, s) in self.splits.iter().enumerate() {
+            if let Some(name) = &s.action_space {
+                if crate::env::ActionSpace::by_name(name).is_none() {
+                    return Err(format!("split {}/{}: action_space `{name}`: expected \"discrete\", \"velocity\" or \"robo-vln\"", s.dataset, s.split));
+                }
+            }
+            if let Some(from) = &s.from {
+                self.check_derived(k, s, from)?;
+                continue;
+            }
             if crate::profile::SensorProfile::by_name(&s.dataset).is_none() {
                 return Err(format!("split {}: unknown dataset `{}` (r2r-ce or rxr-ce)", s.split, s.dataset));
             }
             if s.scenes.is_empty() || s.trajectories == 0 {
                 return Err(format!("split {}/{}: needs scenes and trajectories", s.dataset, s.split));
             }
-            if s.min_distance.partial_cmp(&s.max_distance) != Some(std::cmp::Ordering::Less) {
+            let (Some(min), Some(max)) = (s.min_distance, s.max_distance) else {
+                return Err(format!("split {}/{}: needs min_distance and max_distance", s.dataset, s.split));
+            };
+            if min.partial_cmp(&max) != Some(std::cmp::Ordering::Less) {
                 return Err(format!("split {}/{}: min_distance must be below max_distance", s.dataset, s.split));
             }
             for l in &s.languages {
@@ -118,6 +155,29 @@ impl SynthPlan {
         }
         if !(self.navmap_resolution > 0.0 && self.navmap_resolution <= 0.05) {
             return Err("navmap_resolution must be in (0, 0.05] metres".into());
+        }
+        Ok(())
+    }
+
+    /// A split with `from`: its source comes earlier and is sampled, and nothing the source
+    /// decides is set here.
+    fn check_derived(&self, k: usize, s: &SplitPlan, from: &str) -> Result<(), String> {
+        let name = format!("split {}/{}", s.dataset, s.split);
+        if from == s.dataset {
+            return Err(format!("{name}: `from` names its own dataset"));
+        }
+        if !self.splits[..k].iter().any(|o| o.dataset == from && o.split == s.split && o.from.is_none()) {
+            return Err(format!("{name}: from = \"{from}\" needs split {from}/{} earlier in the plan (sampled, not itself derived)", s.split));
+        }
+        let given = [
+            ("scenes", !s.scenes.is_empty()),
+            ("trajectories", s.trajectories != 0),
+            ("languages", s.languages != default_languages()),
+            ("min_distance", s.min_distance.is_some()),
+            ("max_distance", s.max_distance.is_some()),
+        ];
+        if let Some((field, _)) = given.iter().find(|(_, set)| *set) {
+            return Err(format!("{name}: `{field}` comes from {from}/{} (a split with `from` takes its source's episodes); leave it out", s.split));
         }
         Ok(())
     }
@@ -158,5 +218,34 @@ pub fn language_from_tag(tag: &str) -> Option<super::instructions::Language> {
         "en-US" => Some(Language::EnUs),
         "hi-IN" => Some(Language::HiIn),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = "seed = 1\n[[splits]]\ndataset = \"r2r-ce\"\nsplit = \"val_seen\"\nscenes = [\"a\"]\ntrajectories = 2\nmin_distance = 1.0\nmax_distance = 5.0\n";
+
+    fn load(text: &str) -> Result<SynthPlan, PlanError> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("plan.toml");
+        std::fs::write(&path, text).unwrap();
+        SynthPlan::load(&path)
+    }
+
+    #[test]
+    fn a_derived_split_takes_its_source_and_names_what_it_must_not_set() {
+        let ok = load(&format!("{BASE}[[splits]]\ndataset = \"robo-vln\"\nsplit = \"val_seen\"\nfrom = \"r2r-ce\"\naction_space = \"robo-vln\"\n")).unwrap();
+        assert!(ok.splits[1].action_space().velocity().is_some());
+        assert_eq!(ok.captures(), vec![("a".to_string(), "r2r-ce".to_string())], "a derived split needs no captures of its own");
+        let e = load(&format!("{BASE}[[splits]]\ndataset = \"robo-vln\"\nsplit = \"val_seen\"\nfrom = \"r2r-ce\"\ntrajectories = 3\n")).unwrap_err().to_string();
+        assert!(e.contains("plan.toml") && e.contains("`trajectories`") && e.contains("robo-vln/val_seen"), "{e}");
+        let e = load(&format!("{BASE}[[splits]]\ndataset = \"robo-vln\"\nsplit = \"val_unseen\"\nfrom = \"r2r-ce\"\n")).unwrap_err().to_string();
+        assert!(e.contains("r2r-ce/val_unseen earlier"), "{e}");
+        let e = load(&format!("{BASE}[[splits]]\ndataset = \"robo-vln\"\nsplit = \"val_seen\"\nfrom = \"r2r-ce\"\naction_space = \"joystick\"\n")).unwrap_err().to_string();
+        assert!(e.contains("action_space `joystick`"), "{e}");
+        let e = load(&BASE.replace("max_distance = 5.0\n", "")).unwrap_err().to_string();
+        assert!(e.contains("max_distance"), "{e}");
     }
 }
