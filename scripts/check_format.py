@@ -25,6 +25,7 @@ PROFILE_FIELDS = {
     "agent_height", "allow_sliding",
 }
 LATTICE_T0, LATTICE_DT = 1_000_000_000, 100_000_000
+VELOCITY_FIELDS = {"lin_vel_range", "ang_vel_range", "min_abs_lin_speed", "min_abs_ang_speed", "time_step"}
 
 
 class FormatProblem(Exception):
@@ -171,6 +172,20 @@ def check_capture(path, header, summary, topics, full_fraction):
     return f"capture {meta['scene_id']} ({meta['profile']['name']}): {len(nodes)} nodes, {len(graph['viewpoints'])} viewpoints"
 
 
+def check_action_space(space, where):
+    """Absent: discrete actions. Else habitat-lab's VelocityAction settings (format.md)."""
+    if space is None:
+        return
+    need(isinstance(space, dict) and space.get("type") == "velocity", where, f"type must be \"velocity\" (absent for discrete): {space!r}")
+    need(set(space) == VELOCITY_FIELDS | {"type"}, where, f"fields {sorted(set(space) ^ (VELOCITY_FIELDS | {'type'}))} differ from {sorted(VELOCITY_FIELDS)}")
+    for k in ("lin_vel_range", "ang_vel_range"):
+        lo, hi = space[k]
+        need(math.isfinite(lo) and math.isfinite(hi) and lo < hi, where, f"{k} must be [low, high] with low < high")
+    need(0 <= space["min_abs_lin_speed"] < max(abs(v) for v in space["lin_vel_range"]), where, "min_abs_lin_speed")
+    need(0 <= space["min_abs_ang_speed"] < max(abs(v) for v in space["ang_vel_range"]), where, "min_abs_ang_speed")
+    need(0 < space["time_step"] <= 10, where, "time_step must be in (0, 10] s")
+
+
 def check_episodes(path, header, topics):
     need(header.profile == "vln-episodes", path, f"header profile {header.profile!r}")
     for t in ["/dataset/info", "/episode", "/episode/start", "/episode/goal", "/episode/reference_path", "/episode/locations"]:
@@ -179,6 +194,7 @@ def check_episodes(path, header, topics):
     for k in ["format_version", "dataset", "split", "profile", "scenes", "languages", "episode_count", "source"]:
         need(k in info, path, f"/dataset/info lacks {k}")
     need(PROFILE_FIELDS <= set(info["profile"]), path, "profile fields")
+    check_action_space(info.get("action_space"), f"{path}: /dataset/info action_space")
     eps = topics["/episode"]
     need(len(eps) == info["episode_count"], path, "episode_count")
     ids = set()
@@ -204,7 +220,9 @@ def check_episodes(path, header, topics):
         need(len(topics[topic]) == len(eps), path, f"{topic}: one message per episode")
     for (t, _, ep), (t2, _, path_msg) in zip(sorted(eps, key=lambda x: x[0]), sorted(topics["/episode/locations"], key=lambda x: x[0])):
         need(t == t2 and len(path_msg.poses) == len(ep["locations"]), path, f"episode {ep['episode_id']}: locations poses")
-    return f"episodes {info['dataset']}/{info['split']}: {len(eps)} episodes, languages {info['languages']}"
+    space = info.get("action_space")
+    actions = "discrete" if space is None else f"velocity, time step {space['time_step']:.4f} s"
+    return f"episodes {info['dataset']}/{info['split']}: {len(eps)} episodes, languages {info['languages']}, {actions} actions"
 
 
 def main():
