@@ -8,6 +8,7 @@ mod support;
 mod metrics;
 mod models;
 mod pipelines;
+mod robovln;
 mod tables;
 mod torch_export;
 mod trust;
