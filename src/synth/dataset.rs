@@ -298,15 +298,57 @@ pub fn build_split(
     Ok(EpisodeSet { info, episodes })
 }
 
-/// A split with `from`: the source split's episodes as they are, under this split's dataset
-/// and action space (Robo-VLN's episodes are R2R's paths in the same scenes, with the same
-/// sensors, so the source's captures serve them).
+/// A split with `from`: the source split's episodes (Robo-VLN's episodes are R2R's paths in
+/// the same scenes, with the same sensors, so the source's captures serve them), under this
+/// split's dataset and action space. With velocity actions the dense ground truth
+/// (`locations`, which nDTW sums over) is resampled along the same path at one full-speed
+/// step, as Robo-VLN's `_gt` files hold its continuous follower's positions: nDTW divides by
+/// the reference's length, so a 0.25 m reference against 3.3 cm steps would count every
+/// deviation about seven times over.
 pub fn derive_split(plan: &SynthPlan, split: &SplitPlan, source: &EpisodeSet) -> EpisodeSet {
     let mut info = source.info.clone();
     info.dataset = split.dataset.clone();
     info.action_space = split.action_space();
     info.source = format!("vln-synth seed {}, the episodes of {}/{}", plan.seed, source.info.dataset, source.info.split);
-    EpisodeSet { info, episodes: source.episodes.clone() }
+    let mut episodes = source.episodes.clone();
+    if let Some(v) = info.action_space.velocity() {
+        let step = v.max_forward() * v.time_step;
+        if step > 0.0 {
+            for ep in &mut episodes {
+                if ep.locations.len() >= 2 {
+                    ep.locations = at_arc_lengths(&ep.locations, step);
+                }
+            }
+        }
+    }
+    EpisodeSet { info, episodes }
+}
+
+/// Points at every multiple of `step` of arc length along a polyline, and its end. Unlike
+/// [`resample`] (whose output the bundled files hold, so it stays as it is), a point that falls
+/// on a vertex within rounding is never dropped.
+fn at_arc_lengths(polyline: &[Point3], step: f64) -> Vec<Point3> {
+    let mut out = vec![polyline[0]];
+    let total: f64 = polyline.windows(2).map(|w| distance3(w[0], w[1])).sum();
+    let (mut seg, mut seg_start) = (0usize, 0.0f64);
+    let mut k = 1usize;
+    while (k as f64) * step < total - 1e-9 {
+        let s = k as f64 * step;
+        while seg + 2 < polyline.len() && seg_start + distance3(polyline[seg], polyline[seg + 1]) < s {
+            seg_start += distance3(polyline[seg], polyline[seg + 1]);
+            seg += 1;
+        }
+        let (a, b) = (polyline[seg], polyline[seg + 1]);
+        let len = distance3(a, b);
+        let f = if len > 0.0 { ((s - seg_start) / len).clamp(0.0, 1.0) } else { 0.0 };
+        out.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]);
+        k += 1;
+    }
+    let last = polyline[polyline.len() - 1];
+    if distance3(*out.last().unwrap_or(&last), last) > 1e-9 {
+        out.push(last);
+    }
+    out
 }
 
 /// What `vln synth` wrote.
@@ -377,4 +419,22 @@ pub fn synthesize(plan: &SynthPlan, out: &Path, outputs: Outputs, on_scene: &dyn
         }
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arc_length_points_keep_the_spacing_through_vertices_and_end_on_the_end() {
+        // A 0.25 m leg is 7.5 steps of 1/30 m: the vertex falls between points, and a point
+        // landing on a vertex within rounding is kept (no double gap).
+        let path = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.25], [0.2, 0.0, 0.25], [0.2, 0.0, 1.0]];
+        let step = 1.0 / 30.0;
+        let out = at_arc_lengths(&path, step);
+        let gaps: Vec<f64> = out.windows(2).map(|w| distance3(w[0], w[1])).collect();
+        assert!(gaps.iter().all(|g| *g <= step + 1e-12), "{gaps:?}");
+        assert_eq!((out[0], *out.last().unwrap()), (path[0], path[3]));
+        assert_eq!(out.len(), (1.2f64 / step).ceil() as usize + 1);
+    }
 }

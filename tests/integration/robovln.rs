@@ -39,7 +39,18 @@ fn robo_vln_splits_are_r2r_ce_episodes_with_the_velocity_action_space() {
     for split in ["val_seen", "val_unseen"] {
         let robo = EpisodeSet::read(&robo_vln(split)).unwrap();
         let r2r = EpisodeSet::read(&repo_root().join(format!("episodes/r2r-ce/{split}.mcap"))).unwrap();
-        assert_eq!(robo.episodes, r2r.episodes, "{split}: Robo-VLN's episodes are R2R's paths");
+        assert_eq!(robo.episodes.len(), r2r.episodes.len());
+        for (a, b) in robo.episodes.iter().zip(&r2r.episodes) {
+            // Robo-VLN's episodes are R2R's paths; only the dense ground truth is resampled,
+            // along the same path, at one full-speed velocity step (1 m/s * 1/30 s).
+            let mut same = a.clone();
+            same.locations = b.locations.clone();
+            assert_eq!(&same, b, "{split} episode {}", a.episode_id);
+            assert_eq!((a.locations.first(), a.locations.last()), (b.locations.first(), b.locations.last()));
+            let gaps: Vec<f64> = a.locations.windows(2).map(|w| vln::geometry::distance3(w[0], w[1])).collect();
+            assert!(gaps.iter().all(|g| *g <= 1.0 / 30.0 + 1e-9), "{split} episode {}: spacing", a.episode_id);
+            assert!(a.locations.len() > 5 * b.locations.len(), "{split} episode {}: dense", a.episode_id);
+        }
         assert_eq!((robo.info.dataset.as_str(), robo.info.profile.name.as_str()), ("robo-vln", "r2r-ce"));
         assert_eq!(robo.info.action_space, vln::env::ActionSpace::Velocity(vln::env::VelocityControl::robo_vln()));
         assert!(r2r.info.action_space.is_discrete());
