@@ -34,6 +34,8 @@ pub enum SynthError {
     Scene { scene: String, reason: String },
     #[error("split {dataset}/{split}: only {found} of {wanted} trajectories in the distance range {min}-{max} m could be sampled")]
     TooFewTrajectories { dataset: String, split: String, found: usize, wanted: usize, min: f64, max: f64 },
+    #[error("split {dataset}/{split}: its source split {from}/{split} was not built before it")]
+    NoSource { dataset: String, split: String, from: String },
 }
 
 /// One scene under one profile, with what episode sampling needs.
@@ -210,7 +212,8 @@ fn sample_trajectories(
         }
         let Some(field) = caches[si].field(b) else { continue };
         let geodesic = field.distance(graph.viewpoints[a].position);
-        if !(geodesic >= split.min_distance && geodesic <= split.max_distance) {
+        let (min_distance, max_distance) = split.distance_range();
+        if !(geodesic >= min_distance && geodesic <= max_distance) {
             continue;
         }
         let Some(vps) = graph_path(graph, a, b) else { continue };
@@ -240,8 +243,8 @@ fn sample_trajectories(
             split: split.split.clone(),
             found: out.len(),
             wanted: split.trajectories,
-            min: split.min_distance,
-            max: split.max_distance,
+            min: split.distance_range().0,
+            max: split.distance_range().1,
         });
     }
     Ok(out)
@@ -290,8 +293,62 @@ pub fn build_split(
         languages: split.languages.clone(),
         episode_count: episodes.len(),
         source: format!("vln-synth seed {}", plan.seed),
+        action_space: split.action_space(),
     };
     Ok(EpisodeSet { info, episodes })
+}
+
+/// A split with `from`: the source split's episodes (Robo-VLN's episodes are R2R's paths in
+/// the same scenes, with the same sensors, so the source's captures serve them), under this
+/// split's dataset and action space. With velocity actions the dense ground truth
+/// (`locations`, which nDTW sums over) is resampled along the same path at one full-speed
+/// step, as Robo-VLN's `_gt` files hold its continuous follower's positions: nDTW divides by
+/// the reference's length, so a 0.25 m reference against 3.3 cm steps would count every
+/// deviation about seven times over.
+pub fn derive_split(plan: &SynthPlan, split: &SplitPlan, source: &EpisodeSet) -> EpisodeSet {
+    let mut info = source.info.clone();
+    info.dataset = split.dataset.clone();
+    info.action_space = split.action_space();
+    info.source = format!("vln-synth seed {}, the episodes of {}/{}", plan.seed, source.info.dataset, source.info.split);
+    let mut episodes = source.episodes.clone();
+    if let Some(v) = info.action_space.velocity() {
+        let step = v.max_forward() * v.time_step;
+        if step > 0.0 {
+            for ep in &mut episodes {
+                if ep.locations.len() >= 2 {
+                    ep.locations = at_arc_lengths(&ep.locations, step);
+                }
+            }
+        }
+    }
+    EpisodeSet { info, episodes }
+}
+
+/// Points at every multiple of `step` of arc length along a polyline, and its end. Unlike
+/// [`resample`] (whose output the bundled files hold, so it stays as it is), a point that falls
+/// on a vertex within rounding is never dropped.
+fn at_arc_lengths(polyline: &[Point3], step: f64) -> Vec<Point3> {
+    let mut out = vec![polyline[0]];
+    let total: f64 = polyline.windows(2).map(|w| distance3(w[0], w[1])).sum();
+    let (mut seg, mut seg_start) = (0usize, 0.0f64);
+    let mut k = 1usize;
+    while (k as f64) * step < total - 1e-9 {
+        let s = k as f64 * step;
+        while seg + 2 < polyline.len() && seg_start + distance3(polyline[seg], polyline[seg + 1]) < s {
+            seg_start += distance3(polyline[seg], polyline[seg + 1]);
+            seg += 1;
+        }
+        let (a, b) = (polyline[seg], polyline[seg + 1]);
+        let len = distance3(a, b);
+        let f = if len > 0.0 { ((s - seg_start) / len).clamp(0.0, 1.0) } else { 0.0 };
+        out.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]);
+        k += 1;
+    }
+    let last = polyline[polyline.len() - 1];
+    if distance3(*out.last().unwrap_or(&last), last) > 1e-9 {
+        out.push(last);
+    }
+    out
 }
 
 /// What `vln synth` wrote.
@@ -341,13 +398,43 @@ pub fn synthesize(plan: &SynthPlan, out: &Path, outputs: Outputs, on_scene: &dyn
         return Ok(report);
     }
     let mut used = BTreeSet::new();
+    let mut sets: BTreeMap<(String, String), EpisodeSet> = BTreeMap::new();
     for split in &plan.splits {
-        let scenes: Vec<&BuiltScene> = split.scenes.iter().filter_map(|s| built.get(&(s.clone(), split.dataset.clone()))).collect();
-        let set = build_split(plan, split, &scenes, &mut used)?;
+        let set = if let Some(from) = &split.from {
+            let key = (from.clone(), split.split.clone());
+            let source = sets.get(&key).ok_or_else(|| SynthError::NoSource { dataset: split.dataset.clone(), split: split.split.clone(), from: from.clone() })?;
+            derive_split(plan, split, source)
+        } else {
+            let scenes: Vec<&BuiltScene> = split.scenes.iter().filter_map(|s| built.get(&(s.clone(), split.dataset.clone()))).collect();
+            build_split(plan, split, &scenes, &mut used)?
+        };
         let path = episodes_path(out, &split.dataset, &split.split);
         set.write(&path)?;
         report.episodes += set.episodes.len();
         report.episode_files.push(path);
+        // Kept only while a later split derives from it.
+        let key = (split.dataset.clone(), split.split.clone());
+        if plan.splits.iter().any(|s| s.from.as_ref() == Some(&key.0) && s.split == key.1) {
+            sets.insert(key, set);
+        }
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arc_length_points_keep_the_spacing_through_vertices_and_end_on_the_end() {
+        // A 0.25 m leg is 7.5 steps of 1/30 m: the vertex falls between points, and a point
+        // landing on a vertex within rounding is kept (no double gap).
+        let path = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.25], [0.2, 0.0, 0.25], [0.2, 0.0, 1.0]];
+        let step = 1.0 / 30.0;
+        let out = at_arc_lengths(&path, step);
+        let gaps: Vec<f64> = out.windows(2).map(|w| distance3(w[0], w[1])).collect();
+        assert!(gaps.iter().all(|g| *g <= step + 1e-12), "{gaps:?}");
+        assert_eq!((out[0], *out.last().unwrap()), (path[0], path[3]));
+        assert_eq!(out.len(), (1.2f64 / step).ceil() as usize + 1);
+    }
 }

@@ -9,6 +9,7 @@ mod metrics;
 mod models;
 mod ovlmap;
 mod pipelines;
+mod robovln;
 mod tables;
 mod torch_export;
 mod trust;
