@@ -9,12 +9,15 @@
 //! * `velocity-oracle`: the same oracle for velocity action spaces (Robo-VLN): pure pursuit
 //!   of the geodesic path with habitat velocity commands (`velocity`);
 //! * `pointgoal`: a learned point-goal policy (DD-PPO) walking to each target (`pointgoal`;
-//!   it needs a model, so the pipeline that loads the model builds it).
+//!   it needs a model, so the pipeline that loads the model builds it);
+//! * `velocity-lstm`: OVL-MAP's low-level LSTM of velocity commands (Eq. 10-11) per target
+//!   (`velocity_lstm`; a model too).
 
 pub mod geodesic;
 pub mod pointgoal;
 pub mod rotate_forward;
 pub mod velocity;
+pub mod velocity_lstm;
 
 use super::{AgentError, EpisodeContext};
 use crate::env::ReplayEnv;

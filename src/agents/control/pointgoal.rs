@@ -55,7 +55,8 @@ impl Controller for PointGoalController {
     fn name(&self) -> &str {
         "pointgoal"
     }
-    fn start(&self, _env: &ReplayEnv, _ctx: &EpisodeContext) -> Result<Box<dyn EpisodeController>, AgentError> {
+    fn start(&self, env: &ReplayEnv, _ctx: &EpisodeContext) -> Result<Box<dyn EpisodeController>, AgentError> {
+        env.require_discrete("executor `pointgoal`")?;
         Ok(Box::new(EpisodePointGoal {
             policy: self.policy.clone(),
             state: vec![0.0; self.state_size],

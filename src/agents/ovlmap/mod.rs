@@ -18,7 +18,7 @@
 pub mod contracts;
 pub mod waypoints;
 
-use super::control::{self, pointgoal::PointGoalController, Controller};
+use super::control::{self, pointgoal::PointGoalController, velocity_lstm::VelocityLstm, Controller};
 use super::options::{opt_err, Options};
 use super::perception::{contracts as enc, model_err, ForwardView, ModelDir, ViewInput};
 use super::registry::{AgentSpec, OptionSpec};
@@ -203,8 +203,20 @@ impl OvlMap {
             let labels = if map_kind == "fixed-labels" { Some(label_features(&md.dir, &clip_text)?) } else { None };
             Some(MapParts { lseg: md.load("lseg_image", &contracts::LSEG_IMAGE)?, clip_text, labels, config })
         };
+        let cache = o.bool("cache", true)?;
         let controller: Box<dyn Controller> = match executor {
             "pointgoal" => Box::new(PointGoalController::new(m()?.load("pointgoal_policy", &contracts::POINTGOAL_POLICY)?, max_actions, bucket)?),
+            "velocity-lstm" => {
+                let md = m()?;
+                Box::new(VelocityLstm::new(
+                    md.load("ovl_velocity", &contracts::OVL_VELOCITY)?,
+                    md.encoder("clip_image", &enc::CLIP_IMAGE, ViewInput::ClipRgb)?,
+                    md.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?,
+                    max_actions,
+                    bucket,
+                    cache,
+                )?)
+            }
             other => control::from_name(other, o.auto_bool("tryout")?)?,
         };
         Ok(OvlMap {
@@ -215,7 +227,7 @@ impl OvlMap {
             tokens,
             max_planning_steps,
             bucket,
-            cache: FeatureCache::new(o.bool("cache", true)?),
+            cache: FeatureCache::new(cache),
             timings,
             models: md.map(|m| m.dir),
             executor: executor.to_string(),
@@ -385,7 +397,7 @@ impl Agent for OvlMapAgent {
             }
             let stop = st.stop.is_some();
             if stop {
-                env.step(Action::Stop);
+                stop_episode(env)?;
             }
             st.actions = env.steps() - before;
             p.timings.add(Stage::Policy, t3.elapsed());
@@ -404,6 +416,20 @@ impl Agent for OvlMapAgent {
         }
         serde_json::to_value(&out).map_err(|e| AgentError::Failed(format!("ovl-map trace: {e}")))
     }
+}
+
+/// STOP in the episode's action space: the action, or habitat's zero velocity command.
+fn stop_episode(env: &mut ReplayEnv) -> Result<(), AgentError> {
+    match env.action_space().velocity().copied() {
+        Some(v) => {
+            let (l, a) = v.stop_command();
+            env.step_velocity(l, a)?;
+        }
+        None => {
+            env.step(Action::Stop);
+        }
+    }
+    Ok(())
 }
 
 /// Eq. 1-4 for one view: the pixel embeddings (or their nearest fixed labels) back-projected
