@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Run OVL-MAP's built models (lseg_image, ovl_waypoint*, pointgoal_policy, ovl_velocity) in
-onnxruntime against the contracts of src/agents/ovlmap/contracts.rs, read from the Rust text itself.
+onnxruntime against the contracts of src/agents/ovlmap/contracts.rs and src/agents/control/contracts.rs
+(the point-goal policy), read from the Rust text itself.
 
     python scripts/check_ovl_models.py DIR [DIR ...]      (DIR = a build_models.py size folder)
 
@@ -22,7 +23,7 @@ import onnx
 import onnxruntime as ort
 
 ROOT = Path(__file__).resolve().parent.parent
-CONTRACTS_RS = ROOT / "src/agents/ovlmap/contracts.rs"
+CONTRACTS_RS = [ROOT / "src/agents/ovlmap/contracts.rs", ROOT / "src/agents/control/contracts.rs"]
 STEMS = {"lseg_image": "lseg_image", "ovl_waypoint": "ovl_waypoint", "ovl_waypoint_no_attention": "ovl_waypoint",
          "ovl_waypoint_rgbd": "ovl_waypoint", "pointgoal_policy": "pointgoal_policy", "ovl_velocity": "ovl_velocity"}
 RECURRENT = {"ovl_waypoint", "pointgoal_policy", "ovl_velocity"}
@@ -254,7 +255,7 @@ def main():
     dirs = [Path(a) for a in sys.argv[1:]]
     if not dirs:
         sys.exit(__doc__)
-    contracts = parse_contracts(CONTRACTS_RS.read_text())
+    contracts = parse_contracts("".join(p.read_text() for p in CONTRACTS_RS))
     assert set(contracts) == set(STEMS.values()), contracts.keys()
     bad = 0
     for d in dirs:

@@ -13,6 +13,7 @@
 //! * `velocity-lstm`: OVL-MAP's low-level LSTM of velocity commands (Eq. 10-11) per target
 //!   (`velocity_lstm`; a model too).
 
+pub mod contracts;
 pub mod geodesic;
 pub mod pointgoal;
 pub mod rotate_forward;

@@ -1,12 +1,13 @@
 //! OVL-MAP's contracts (docs/models.md): the per-pixel vision-language encoder that fills the
-//! grid map, the waypoint module of Eq. 6-7, the DD-PPO point-goal policy (R2R-CE executor)
-//! and the low-level velocity LSTM of Eq. 10-11 (Robo-VLN executor).
+//! grid map, the waypoint module of Eq. 6-7 and the low-level velocity LSTM of Eq. 10-11 (Robo-VLN executor).
 //!
 //! Recurrent state sizes are the model's own (symbol `S`); each recurrent model states it in
 //! its `vln.state_size` metadata, so the pipeline can start an episode with zeros.
 
 use crate::models::contract::{Contract, DType, Dim, TensorSpec};
 use Dim::{Fixed as F, Sym as S};
+/// The point-goal policy is a controller's model, declared there; OVL-MAP loads it.
+pub use crate::agents::control::contracts::POINTGOAL_POLICY;
 
 const F32: DType = DType::F32;
 const I64: DType = DType::I64;
@@ -46,21 +47,6 @@ pub const OVL_WAYPOINT: Contract = Contract {
         t("c_out", F32, &[S("B"), S("S")]),
     ],
     preprocessing: "map: G x G tokens over the map's extent centred on the agent, row 0 ahead, column 0 left, each the mean of its observed cells (mask 1 if any); text: text_encoder; rgb: clip_image of the forward view; depth: depth_encoder; waypoint = (forward, left) metres in the agent frame; variants: no-attention (mean-pooled map), rgbd (no map inputs, Table III row 1)",
-    masked_logits: false,
-    model_sizes: &["S"],
-};
-
-/// DD-PPO's point-goal policy (Wijmans et al. 2020) as the R2R-CE executor (Sec. III-D).
-pub const POINTGOAL_POLICY: Contract = Contract {
-    name: "pointgoal_policy",
-    inputs: &[
-        t("depth", F32, &[S("B"), F(256), F(256), F(1)]),
-        t("pointgoal", F32, &[S("B"), F(2)]),
-        t("prev_action", I64, &[S("B")]),
-        t("rnn_state", F32, &[S("B"), S("S")]),
-    ],
-    outputs: &[t("logits", F32, &[S("B"), F(4)]), t("rnn_state_out", F32, &[S("B"), S("S")])],
-    preprocessing: "depth as depth_encoder; pointgoal = (distance m, angle rad, counter-clockwise positive) as habitat's PointGoalWithGPSCompass polar sensor; prev_action 0 at the start, else 1 + the action index; logits over STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT (habitat's order)",
     masked_logits: false,
     model_sizes: &["S"],
 };
