@@ -260,6 +260,9 @@ pub fn metric_label(key: &str) -> &str {
 /// A run's value of a metric for a split of a dataset, in the paper's units; None when the
 /// run has no such split or `vln eval` does not measure that metric.
 pub fn run_value(summary: &RunSummary, dataset: Option<&str>, split: &str, metric: &str) -> Option<f64> {
+    if !matches!(metric, "TL" | "NE" | "OSR" | "SR" | "SPL" | "nDTW" | "sDTW" | "steps") {
+        return agent_metric(summary, metric);
+    }
     let row = summary.rows.iter().find(|r| r.language.is_none() && r.split == split && dataset.is_none_or(|d| r.dataset == d))?;
     let s = &row.summary;
     if !s.scored() {
@@ -276,6 +279,12 @@ pub fn run_value(summary: &RunSummary, dataset: Option<&str>, split: &str, metri
         "steps" => s.steps,
         _ => return None,
     })
+}
+
+/// A run-wide figure the agent itself reports for a paper table (SMART's graph statistics),
+/// under `agent_stats.paper_metrics`; such tables have the one split "all".
+pub fn agent_metric(summary: &RunSummary, metric: &str) -> Option<f64> {
+    summary.agent_stats.get("paper_metrics")?.get(metric)?.as_f64()
 }
 
 /// Rates with one decimal, distances with two; a reported value as the shortest decimal.
@@ -491,7 +500,8 @@ fn coverage_notes(table: &PaperTable, summaries: &[&RunSummary]) -> Vec<String> 
         }
     }
     let measured = ["TL", "NE", "OSR", "SR", "SPL", "nDTW", "sDTW", "steps"];
-    let unmeasured: Vec<&str> = table.splits.iter().flat_map(|s| s.metrics.iter()).map(|m| m.as_str()).filter(|m| !measured.contains(m)).collect();
+    let unmeasured: Vec<&str> =
+        table.splits.iter().flat_map(|s| s.metrics.iter()).map(|m| m.as_str()).filter(|m| !measured.contains(m) && !summaries.iter().any(|r| agent_metric(r, m).is_some())).collect();
     if !unmeasured.is_empty() {
         notes.push(format!("`vln eval` does not measure {}; those cells are dashes.", unmeasured.join(", ")));
     }
