@@ -15,6 +15,7 @@ pub mod ovlmap;
 pub mod perception;
 pub mod reference;
 pub mod registry;
+pub mod smart;
 
 pub use episode::EpisodeState;
 pub use registry::{AgentSpec, OptionSpec};
@@ -58,6 +59,9 @@ pub trait Agent {
 pub trait AgentFactory: Send + Sync {
     fn name(&self) -> &str;
     fn new_agent(&self) -> Result<Box<dyn Agent>, AgentError>;
+    /// The run's folder, once it exists: a factory may keep per-run products there (SMART's
+    /// scene explorations), so a resumed run reuses them.
+    fn use_run_folder(&self, _dir: &std::path::Path) {}
     /// Run-level statistics for the summary (feature cache hit rate, model timings).
     fn stats(&self) -> serde_json::Value {
         serde_json::Value::Null

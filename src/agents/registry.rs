@@ -39,6 +39,7 @@ pub const AGENTS: &[&AgentSpec] = &[
     &super::mvtopo::AGENT,
     &super::fild::AGENT,
     &super::ovlmap::AGENT,
+    &super::smart::AGENT,
 ];
 
 pub fn find(name: &str) -> Option<&'static AgentSpec> {

@@ -240,6 +240,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
         None => RunFolder::create(&cfg.output.dir, &format!("{}-{}", cfg.name, utc_stamp()), manifest)?,
     };
     let dir = folder.dir.clone();
+    factory.use_run_folder(&dir);
     let hash = folder.manifest.config_hash.clone();
     let config_text = toml::to_string(&cfg).map_err(|e| ConfigError::Override(format!("cannot write the effective config: {e}")))?;
     results::io::write_atomic(&dir.join("config.toml"), config_text.as_bytes())?;
