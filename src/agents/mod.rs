@@ -15,6 +15,7 @@ pub mod ovlmap;
 pub mod perception;
 pub mod reference;
 pub mod registry;
+pub mod smart;
 
 pub use episode::EpisodeState;
 pub use registry::{AgentSpec, OptionSpec};
