@@ -36,6 +36,9 @@ pub enum Command {
     /// Score a config's waypoint predictor at lattice positions along the ground-truth paths
     /// (|Delta|, %Open, d_C, d_H as in FILD-Nav Table 3).
     Waypoints(WaypointsArgs),
+    /// SMART's landmark extractor: its Extraction Success Rate against the annotations.
+    #[command(subcommand)]
+    Landmarks(LandmarksCommand),
     /// List the registered agents and their options.
     Agents {
         /// Only this agent.
@@ -140,6 +143,29 @@ pub enum TrainDataCommand {
         #[arg(long)]
         threads: Option<usize>,
     },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum LandmarksCommand {
+    /// Extraction Success Rate (SMART Sec. 5.2) of a landmark extractor against the episodes'
+    /// landmark annotations, per episodes file and language, beside SMART's Table 2.
+    Esr(LandmarksEsrArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct LandmarksEsrArgs {
+    /// An episodes file (repeat for several).
+    #[arg(long, required = true)]
+    pub episodes: Vec<PathBuf>,
+    /// The extractor scored: rules (or annotations, which scores 1 by construction).
+    #[arg(long, default_value = "rules")]
+    pub extractor: String,
+    /// The reference JSON directory (SMART's Table 2 is read from it).
+    #[arg(long, default_value = "results/reference")]
+    pub references: PathBuf,
+    /// Print JSON instead of the Markdown table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]

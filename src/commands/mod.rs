@@ -29,6 +29,7 @@ mod ablate;
 mod bench;
 mod episodes;
 mod eval;
+mod landmarks;
 mod metrics;
 mod models;
 mod progress;
@@ -106,6 +107,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Waypoints(args) => waypoints::waypoints(args),
         Command::Schemas(args) => schemas(args),
         Command::TrainData(cmd) => train_data::train_data(cmd),
+        Command::Landmarks(cmd) => landmarks::landmarks(cmd),
         Command::Agents { name } => agents(name.as_deref()),
     }
 }

@@ -4,6 +4,7 @@ mod eval;
 mod etpnav;
 mod format;
 mod fuzz;
+mod landmarks;
 mod support;
 mod metrics;
 mod models;
