@@ -16,6 +16,7 @@
 
 pub mod art;
 pub mod explore;
+pub mod landmarks;
 pub mod matcher;
 pub mod memory;
 
@@ -30,6 +31,7 @@ use crate::models::{FeatureCache, Model, TextTokenizer};
 use crate::nav::geodesic::DistanceField;
 use art::{ChannelParams, EmArtConfig, InputPattern, SmArtConfig, SpatialMemory};
 use explore::{ExploreConfig, Exploration};
+use landmarks::LandmarkSource;
 use memory::GraphStats;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -40,7 +42,7 @@ use std::time::Instant;
 pub const OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "models", default: "\"models/synthetic\"", about: "the model folder (clip_image, clip_text, pointgoal_policy)" },
     OptionSpec { key: "matching", default: "\"clip\"", about: "\"clip\" (the Node-Landmark Matcher) or \"oracle\" (the nodes nearest the ground-truth path's viewpoints and the goal)" },
-    OptionSpec { key: "landmarks", default: "\"annotations\"", about: "the landmark extractor: \"annotations\" (the episode's FILD-Nav landmarks)" },
+    OptionSpec { key: "landmarks", default: "\"annotations\"", about: "the landmark extractor: \"annotations\" (the episode's FILD-Nav landmarks) or \"rules\" (English noun phrases in order; stands in for GPT-3)" },
     OptionSpec { key: "pattern", default: "\"pano\"", about: "EM-ART's input: \"pano\" (I_pano = [O_pano], the paper's choice) or \"partial\" (I_partial = [O_partial, d])" },
     OptionSpec { key: "normalise", default: "\"minmax\"", about: "EM-ART's input scaling: \"minmax\" (per dimension over the scene's exploration) or \"unit\" ((1 + c) / 2 of the unit embedding)" },
     OptionSpec { key: "rho", default: "0.98", about: "EM-ART vigilance rho in [0, 1] (every channel)" },
@@ -102,6 +104,7 @@ pub struct Smart {
     clip: Arc<ViewEncoder>,
     clip_text: Option<(Arc<Model>, Arc<TextTokenizer>)>,
     matching: Matching,
+    landmarks: LandmarkSource,
     em: EmArtConfig,
     sm: SmArtConfig,
     normalise: memory::Normalise,
@@ -135,7 +138,7 @@ impl Smart {
             "clip" => Matching::Clip,
             _ => Matching::Oracle,
         };
-        o.choice("landmarks", &["annotations"], "annotations")?;
+        let landmarks: LandmarkSource = o.choice("landmarks", &["annotations", "rules"], "annotations")?.parse().map_err(|e: landmarks::LandmarkError| opt_err("landmarks", e.to_string()))?;
         let pattern = match o.choice("pattern", &["pano", "partial"], "pano")? {
             "pano" => InputPattern::Pano,
             _ => InputPattern::Partial,
@@ -190,6 +193,7 @@ impl Smart {
             clip,
             clip_text,
             matching,
+            landmarks,
             em,
             sm,
             normalise,
@@ -297,6 +301,7 @@ impl Smart {
         let steps = self.nav_steps.load(Ordering::Relaxed);
         serde_json::json!({
             "matching": if self.matching == Matching::Clip { "clip" } else { "oracle" },
+            "landmarks": self.landmarks.name(),
             "pattern": if self.em.pattern == InputPattern::Pano { "pano" } else { "partial" },
             "rho": self.em.visual.rho,
             "controller": self.controller_name,
@@ -328,7 +333,8 @@ struct MatchTrace {
 
 #[derive(Debug, Default, serde::Serialize)]
 struct EpisodeTrace {
-    /// Why the agent could not navigate (a scene too small to explore), else None.
+    /// Why the agent could not navigate (a scene too small to explore, an instruction the
+    /// landmark extractor cannot read), else None.
     error: Option<String>,
     exploration_steps: usize,
     memory_nodes: usize,
@@ -375,7 +381,15 @@ impl SmartAgent {
                 Ok(v)
             }
             Matching::Clip => {
-                trace.landmarks = ctx.episode.landmarks.iter().map(|l| l.name.clone()).collect();
+                trace.landmarks = match landmarks::extract(ctx.episode, p.landmarks) {
+                    Ok(l) => l,
+                    Err(e) => {
+                        // No landmarks to match (a non-English instruction for the rules, a file
+                        // without annotations): recorded, and the agent stays where it is.
+                        trace.error = Some(e.to_string());
+                        return Ok(Vec::new());
+                    }
+                };
                 let texts: Vec<Vec<f32>> = trace.landmarks.iter().map(|l| p.text_feature(&matcher::prompt(l))).collect::<Result<_, _>>()?;
                 let nodes: Vec<Vec<f32>> = mem.nodes.iter().map(|n| n.embedding.clone()).collect();
                 let dim = nodes.first().map_or(0, |n| n.len());
