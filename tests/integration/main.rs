@@ -11,6 +11,7 @@ mod models;
 mod ovlmap;
 mod pipelines;
 mod robovln;
+mod smart;
 mod tables;
 mod torch_export;
 mod trust;
