@@ -291,7 +291,8 @@ pub fn agent_metric(summary: &RunSummary, metric: &str) -> Option<f64> {
 fn fmt_run(metric: &str, v: Option<f64>) -> String {
     match v {
         None => "–".into(),
-        Some(v) if matches!(metric, "TL" | "NE") => format!("{v:.2}"),
+        Some(v) if matches!(metric, "TL" | "NE" | "edge_length" | "edges_per_node") => format!("{v:.2}"),
+        Some(v) if metric == "nodes_total" => format!("{v:.0}"),
         Some(v) => format!("{v:.1}"),
     }
 }
