@@ -27,3 +27,6 @@ pub const POINTGOAL_POLICY: Contract = Contract {
     masked_logits: false,
     model_sizes: &["S"],
 };
+
+/// The controllers' models, for an agent's AgentSpec::contracts.
+pub const CONTRACTS: &[Contract] = &[POINTGOAL_POLICY];

@@ -41,7 +41,7 @@ use std::time::Instant;
 
 pub const OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "models", default: "\"models/synthetic\"", about: "the model folder (clip_image, clip_text, pointgoal_policy)" },
-    OptionSpec { key: "matching", default: "\"clip\"", about: "\"clip\" (the Node-Landmark Matcher) or \"oracle\" (the nodes nearest the ground-truth path's viewpoints and the goal)" },
+    OptionSpec { key: "matching", default: "\"clip\"", about: "\"clip\" (the Node-Landmark Matcher) or \"oracle\" (the nodes geodesically nearest the ground-truth path's viewpoints and the goal)" },
     OptionSpec { key: "landmarks", default: "\"annotations\"", about: "the landmark extractor: \"annotations\" (the episode's FILD-Nav landmarks) or \"rules\" (English noun phrases in order; stands in for GPT-3)" },
     OptionSpec { key: "pattern", default: "\"pano\"", about: "EM-ART's input: \"pano\" (I_pano = [O_pano], the paper's choice) or \"partial\" (I_partial = [O_partial, d])" },
     OptionSpec { key: "normalise", default: "\"minmax\"", about: "EM-ART's input scaling: \"minmax\" (per dimension over the scene's exploration) or \"unit\" ((1 + c) / 2 of the unit embedding)" },
@@ -51,7 +51,7 @@ pub const OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "alpha", default: "0.1", about: "fusion ART choice parameter alpha >= 0 (the paper gives none)" },
     OptionSpec { key: "decay", default: "0.1", about: "EM-ART's gradient-encoding decay tau in (0, 1) (the paper gives none)" },
     OptionSpec { key: "explore_steps", default: "500", about: "actions of the exploration of each scene (the paper: about 500)" },
-    OptionSpec { key: "explore_points", default: "12", about: "navigable points the exploration samples and visits; a scene with fewer is too small" },
+    OptionSpec { key: "explore_points", default: "12", about: "navigable points per exploration tour (a new tour is drawn while steps are left); a scene with fewer is too small" },
     OptionSpec { key: "explore_min_separation", default: "1.0", about: "sampled points are at least this far apart, metres" },
     OptionSpec { key: "controller", default: "\"pointgoal\"", about: "\"pointgoal\" (DD-PPO), \"rotate-forward\" (orient-then-go, the baseline's) or \"geodesic\" (oracle follower)" },
     OptionSpec { key: "executor_max_actions", default: "40", about: "pointgoal: actions per node before giving up on it" },
@@ -64,7 +64,8 @@ pub const AGENT: AgentSpec = AgentSpec {
     name: "smart",
     about: "SMART: zero-shot; explores each scene, builds a fusion-ART (EM-ART, SM-ART) memory graph, matches the instruction's landmarks to nodes with CLIP and walks the planned path (DD-PPO, orient-then-go or oracle)",
     options: &[OPTIONS],
-    contracts: &[],
+    // CLIP image and text are shared encoders; the point-goal policy is a controller's model.
+    contracts: &[control::contracts::CONTRACTS],
     build: |o, ctx| Ok(Box::new(SmartFactory { p: Arc::new(Smart::from_options(o, ctx)?) })),
 };
 
