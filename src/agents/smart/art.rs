@@ -842,7 +842,7 @@ mod tests {
             (ChannelParams { alpha: -0.5, ..p }, "alpha"),
             (ChannelParams { alpha: f64::INFINITY, ..p }, "alpha"),
         ] {
-            assert!(matches!(FusionArt::new(&[2], &[p, bad]), Err(ArtError::Parameter { name: n, channel: 1, .. }) if n == name));
+            assert!(matches!(FusionArt::new(&[2, 2], &[p, bad]), Err(ArtError::Parameter { name: n, channel: 1, .. }) if n == name));
         }
         let mut art = FusionArt::new(&[2, 1], &[p, p]).unwrap();
         assert!(matches!(art.learn(&[&[0.5, 0.5]]), Err(ArtError::Count { .. })));
