@@ -506,6 +506,14 @@ fn coverage_notes(table: &PaperTable, summaries: &[&RunSummary]) -> Vec<String> 
     if !unmeasured.is_empty() {
         notes.push(format!("`vln eval` does not measure {}; those cells are dashes.", unmeasured.join(", ")));
     }
+    // What the agent itself says its figures mean (SMART: navigation steps only).
+    for r in summaries {
+        for n in r.agent_stats.get("table_notes").and_then(|v| v.as_array()).into_iter().flatten().filter_map(|v| v.as_str()) {
+            if !notes.iter().any(|m| m == n) {
+                notes.push(n.to_string());
+            }
+        }
+    }
     notes.push("Reported: the paper's numbers (rates in %, TL and NE in m). Difference: this run minus the reported row.".into());
     notes.extend(table.notes.iter().map(|n| format!("Paper table: {n}")));
     notes

@@ -307,6 +307,7 @@ impl Smart {
             "rho": self.em.visual.rho,
             "controller": self.controller_name,
             "scenes_explored": n_scenes,
+            "table_notes": [format!("SMART's TL, SR and SPL count navigation steps only: each scene's exploration ({:.0} steps per scene here) is not counted, as in the paper.", per(explore_steps as f64))],
             // Table 1's columns over the scenes this run explored (undirected edges), under the
             // paper's names (`vln table` reads them).
             "paper_metrics": {
