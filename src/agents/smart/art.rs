@@ -685,7 +685,7 @@ pub fn consolidate(em: &EmArt, config: &SmArtConfig) -> Result<SpatialMemory, Ar
             edges.push(SpatialEdge { from, to, weight: w3[to], length: distance(&nodes[from].position, &nodes[to].position) });
         }
     }
-    edges.sort_by(|a, b| (a.from, a.to).cmp(&(b.from, b.to)));
+    edges.sort_by_key(|e| (e.from, e.to));
     Ok(SpatialMemory { nodes, edges, art })
 }
 
@@ -761,7 +761,7 @@ mod tests {
     fn vigilance_passes_at_the_boundary_and_fails_just_above() {
         let x = complement_code(&[0.75, 0.25]).unwrap();
         // match with [1, 0, 0, 1] is exactly 0.75 (binary-exact numbers).
-        assert_eq!(net(0.75, &[[1.0, 0.0, 0.0, 1.0]]).search(&[x.clone()]).unwrap(), (Some(0), 0));
+        assert_eq!(net(0.75, &[[1.0, 0.0, 0.0, 1.0]]).search(std::slice::from_ref(&x)).unwrap(), (Some(0), 0));
         let above = 0.75 + f64::EPSILON;
         assert_eq!(net(above, &[[1.0, 0.0, 0.0, 1.0]]).search(&[x]).unwrap(), (None, 1));
     }
@@ -926,7 +926,7 @@ mod tests {
         assert_eq!((unit.n_events(), spread.n_events()), (1, 2));
         // Min-max maps the set's extremes to 0 and 1 and clamps what lies outside.
         let x = mm.apply(&a).unwrap();
-        assert!(x.iter().all(|v| (0.0..=1.0).contains(v)) && x.iter().any(|&v| v == 0.0) && x.iter().any(|&v| v == 1.0));
+        assert!(x.iter().all(|v| (0.0..=1.0).contains(v)) && x.contains(&0.0) && x.contains(&1.0));
         assert!(mm.apply(&[1.0; 3]).is_err());
         assert!(Normaliser::min_max(std::iter::empty::<&[f32]>(), 4).is_err());
     }
