@@ -23,6 +23,9 @@ pub enum Command {
     Metrics(MetricsArgs),
     /// Compare a run's summary with a committed baseline; exits 1 when a metric moved.
     Regress(RegressArgs),
+    /// Two runs over the same episodes, paired: B - A per metric with bootstrap intervals, the
+    /// flipped episodes and McNemar's test, per split and language.
+    Compare(CompareArgs),
     /// ONNX model tools.
     #[command(subcommand)]
     Models(ModelsCommand),
@@ -308,6 +311,20 @@ pub struct RegressArgs {
     /// Write the run as the new baseline instead of comparing.
     #[arg(long)]
     pub update: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Run A (the reference): a run folder.
+    pub a: PathBuf,
+    /// Run B: a run folder; differences are B - A.
+    pub b: PathBuf,
+    /// Also write the comparison as JSON (comparison.schema.json) to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the Markdown table to this file instead of standard output.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]

@@ -27,6 +27,7 @@ macro_rules! errln {
 
 mod ablate;
 mod bench;
+mod compare;
 mod episodes;
 mod eval;
 mod landmarks;
@@ -101,6 +102,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Eval(args) => eval::eval(args),
         Command::Metrics(args) => metrics::metrics(args),
         Command::Regress(args) => regress::regress(args),
+        Command::Compare(args) => compare::compare(args),
         Command::Models(cmd) => models::models(cmd),
         Command::Table(args) => table::table(args),
         Command::Ablate(args) => ablate::ablate(args),

@@ -118,9 +118,7 @@ pub fn difference_table(result: &AblationSummary) -> Table {
         ["Variant", "Split", "Episodes", "ΔSR", "ΔSPL", "ΔOSR", "ΔnDTW", "ΔNE", "ΔTL", "gained / lost"],
     );
     for d in &result.differences {
-        let cell = |m: &str, scale: f64, digits: usize| {
-            d.metrics.get(m).map_or("–".to_string(), |p| format!("{:+.*} [{:+.*}, {:+.*}]", digits, p.mean * scale, digits, p.ci95[0] * scale, digits, p.ci95[1] * scale))
-        };
+        let cell = |m: &str, scale: f64, digits: usize| paired_cell(d.metrics.get(m), scale, digits);
         t.push([
             d.variant.clone(),
             format!("{} {}", d.dataset, d.split),
@@ -136,6 +134,54 @@ pub fn difference_table(result: &AblationSummary) -> Table {
     }
     t.note("Rates in points, NE and TL in m. An interval that excludes 0 is a difference the episodes support; gained / lost count the episodes whose success flipped.");
     t
+}
+
+/// "+mean [+lo, +hi]" of a paired difference, scaled (points for rates); "–" when absent.
+fn paired_cell(p: Option<&crate::metrics::PairedDifference>, scale: f64, digits: usize) -> String {
+    p.map_or("–".to_string(), |p| format!("{:+.*} [{:+.*}, {:+.*}]", digits, p.mean * scale, digits, p.ci95[0] * scale, digits, p.ci95[1] * scale))
+}
+
+/// `vln compare`: B minus A per split (and language), with the flips and McNemar's p.
+pub fn comparison_table(c: &crate::results::comparison::RunComparison) -> Table {
+    let mut t = Table::new(
+        format!("{} minus {} (paired over the episodes both scored, 95 % paired bootstrap intervals)", c.b.name, c.a.name),
+        ["Split", "Language", "Episodes", "ΔSR", "ΔSPL", "ΔOSR", "ΔnDTW", "ΔNE", "ΔTL", "gained / lost", "McNemar p"],
+    );
+    for g in &c.groups {
+        let cell = |m: &str, scale: f64, digits: usize| paired_cell(g.metrics.get(m), scale, digits);
+        t.push([
+            format!("{} {}", g.dataset, g.split),
+            g.language.clone().unwrap_or_else(|| "all".into()),
+            g.episodes.to_string(),
+            cell("SR", 100.0, 1),
+            cell("SPL", 100.0, 1),
+            cell("OSR", 100.0, 1),
+            cell("nDTW", 100.0, 1),
+            cell("NE", 1.0, 2),
+            cell("TL", 1.0, 2),
+            format!("{} / {}", g.gained.len(), g.lost.len()),
+            format!("{:.3}", g.mcnemar_p),
+        ]);
+    }
+    t.note("Rates in points, NE and TL in m. gained / lost: episodes that fail in A and succeed in B, and the other way; McNemar p is the exact two-sided test of those flips.");
+    for (run, tag) in [(&c.a, "A"), (&c.b, "B")] {
+        t.note(format!("{tag}: {} ({}, agent `{}`, {} episodes{}).", run.name, run.dir.display(), run.agent, run.episodes, if run.complete { "" } else { ", unfinished: no summary yet" }));
+    }
+    if c.only_a + c.only_b > 0 {
+        t.note(format!("Not paired: {} episodes only in A, {} only in B.", c.only_a, c.only_b));
+    }
+    for g in c.groups.iter().filter(|g| g.language.is_none() && !(g.gained.is_empty() && g.lost.is_empty())) {
+        t.note(format!("{} {}: gained {}; lost {}.", g.dataset, g.split, list(&g.gained), list(&g.lost)));
+    }
+    t
+}
+
+fn list(ids: &[String]) -> String {
+    if ids.is_empty() {
+        "none".into()
+    } else {
+        ids.join(", ")
+    }
 }
 
 #[cfg(test)]

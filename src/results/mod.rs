@@ -7,6 +7,7 @@
 //! [`EpisodeRecord`] per finished episode, appended as it finishes), `summary.json`
 //! ([`RunSummary`]), the tables, and `.lock` while a process runs it.
 
+pub mod comparison;
 pub mod io;
 pub mod summarize;
 pub mod version;
@@ -305,5 +306,6 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ("summary.schema.json", s(schemars::schema_for!(RunSummary))),
         ("baseline.schema.json", s(schemars::schema_for!(Baseline))),
         ("ablation.schema.json", s(schemars::schema_for!(AblationSummary))),
+        ("comparison.schema.json", s(schemars::schema_for!(comparison::RunComparison))),
     ]
 }

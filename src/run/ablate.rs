@@ -321,20 +321,6 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
     Ok(AblateOutcome { dir, summary, table, paper_table })
 }
 
-/// The metrics whose paired differences an ablation reports.
-pub const DIFFERENCE_METRICS: [&str; 6] = ["SR", "SPL", "OSR", "NE", "nDTW", "TL"];
-
-fn metric_of(m: &crate::metrics::EpisodeMetrics, name: &str) -> f64 {
-    match name {
-        "SR" => m.sr,
-        "SPL" => m.spl,
-        "OSR" => m.osr,
-        "NE" => m.ne,
-        "nDTW" => m.ndtw,
-        _ => m.tl,
-    }
-}
-
 /// Every variant against the first, per (dataset, split), paired over the episodes both
 /// scored, with the base's seed and bootstrap size.
 pub fn variant_differences(variants: &[VariantSummary]) -> Result<Vec<crate::results::VariantDifference>, AblateError> {
@@ -354,11 +340,7 @@ pub fn variant_differences(variants: &[VariantSummary]) -> Result<Vec<crate::res
         for (dataset, split) in splits {
             let pairs: Vec<(&EpisodeRecord, &EpisodeRecord)> =
                 base_recs.iter().filter(|(k, _)| k.0 == dataset && k.1 == split).filter_map(|(k, a)| recs.get(k).map(|b| (a, b))).collect();
-            let mut metrics = BTreeMap::new();
-            for name in DIFFERENCE_METRICS {
-                let (a, b): (Vec<f64>, Vec<f64>) = pairs.iter().filter_map(|(a, b)| Some((metric_of(a.metrics.as_ref()?, name), metric_of(b.metrics.as_ref()?, name)))).unzip();
-                metrics.insert(name.to_string(), crate::metrics::paired_difference(&a, &b, base.summary.seed, resamples));
-            }
+            let metrics = super::compare::paired_metrics(&pairs, base.summary.seed, resamples);
             let flip = |from: bool| pairs.iter().filter(|(a, b)| a.succeeded() == Some(from) && b.succeeded() == Some(!from)).count();
             out.push(VariantDifference { variant: v.name.clone(), base: base.name.clone(), dataset, split, episodes: pairs.len(), gained: flip(false), lost: flip(true), metrics });
         }

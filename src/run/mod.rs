@@ -1,6 +1,7 @@
 //! `vln eval`: configs, the parallel episode runner, and the per-episode results store.
 
 pub mod ablate;
+pub mod compare;
 pub mod config;
 pub mod eval;
 pub mod folder;
