@@ -213,7 +213,7 @@ impl Smart {
     }
 
     fn exploration_path(&self, scene: &str, floor: u32) -> Option<PathBuf> {
-        self.run_dir.get().map(|d| d.join("smart").join("exploration").join(format!("{scene}-floor{floor}.safetensors")))
+        self.run_dir.get().map(|d| d.join("smart").join("exploration").join(exploration_file_name(scene, floor)))
     }
 
     /// The memory of the floor the agent stands on: built by the first episode that needs it.
@@ -323,6 +323,14 @@ impl Smart {
             "feature_cache": { "enabled": self.cache.enabled(), "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate() },
         })
     }
+}
+
+/// The exploration file of a scene floor. Scene ids may be paths (VLN-CE's
+/// `mp3d/<scan>/<scan>.glb`): every character but ASCII letters, digits, `-`, `_` and `.`
+/// becomes `_`, so the file stays one name inside the run folder.
+fn exploration_file_name(scene: &str, floor: u32) -> String {
+    let safe: String = scene.chars().map(|c| if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') { c } else { '_' }).collect();
+    format!("{safe}-floor{floor}.safetensors")
 }
 
 #[derive(Debug, serde::Serialize)]
@@ -447,5 +455,17 @@ impl Agent for SmartAgent {
         p.nav_steps.fetch_add(env.steps() as u64, Ordering::Relaxed);
         p.nav_nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
         serde_json::to_value(&trace).map_err(|e| AgentError::Failed(format!("smart trace: {e}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exploration_files_are_one_name_whatever_the_scene_id() {
+        assert_eq!(exploration_file_name("synth_s00", 0), "synth_s00-floor0.safetensors");
+        assert_eq!(exploration_file_name("mp3d/1LXtFkjw3qL/1LXtFkjw3qL.glb", 2), "mp3d_1LXtFkjw3qL_1LXtFkjw3qL.glb-floor2.safetensors");
+        assert_eq!(exploration_file_name("../x y", 1), ".._x_y-floor1.safetensors");
     }
 }
