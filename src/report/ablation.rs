@@ -118,19 +118,10 @@ pub fn difference_table(result: &AblationSummary) -> Table {
         ["Variant", "Split", "Episodes", "ΔSR", "ΔSPL", "ΔOSR", "ΔnDTW", "ΔNE", "ΔTL", "gained / lost"],
     );
     for d in &result.differences {
-        let cell = |m: &str, scale: f64, digits: usize| paired_cell(d.metrics.get(m), scale, digits);
-        t.push([
-            d.variant.clone(),
-            format!("{} {}", d.dataset, d.split),
-            d.episodes.to_string(),
-            cell("SR", 100.0, 1),
-            cell("SPL", 100.0, 1),
-            cell("OSR", 100.0, 1),
-            cell("nDTW", 100.0, 1),
-            cell("NE", 1.0, 2),
-            cell("TL", 1.0, 2),
-            format!("{} / {}", d.gained, d.lost),
-        ]);
+        let mut row = vec![d.variant.clone(), format!("{} {}", d.dataset, d.split), d.episodes.to_string()];
+        row.extend(delta_cells(&d.metrics));
+        row.push(format!("{} / {}", d.gained, d.lost));
+        t.push(row);
     }
     t.note("Rates in points, NE and TL in m. An interval that excludes 0 is a difference the episodes support; gained / lost count the episodes whose success flipped.");
     t
@@ -141,6 +132,12 @@ fn paired_cell(p: Option<&crate::metrics::PairedDifference>, scale: f64, digits:
     p.map_or("–".to_string(), |p| format!("{:+.*} [{:+.*}, {:+.*}]", digits, p.mean * scale, digits, p.ci95[0] * scale, digits, p.ci95[1] * scale))
 }
 
+/// The ΔSR, ΔSPL, ΔOSR, ΔnDTW (points) and ΔNE, ΔTL (m) cells of a row of paired differences.
+fn delta_cells(metrics: &std::collections::BTreeMap<String, crate::metrics::PairedDifference>) -> [String; 6] {
+    let cell = |m: &str, scale: f64, digits: usize| paired_cell(metrics.get(m), scale, digits);
+    [cell("SR", 100.0, 1), cell("SPL", 100.0, 1), cell("OSR", 100.0, 1), cell("nDTW", 100.0, 1), cell("NE", 1.0, 2), cell("TL", 1.0, 2)]
+}
+
 /// `vln compare`: B minus A per split (and language), with the flips and McNemar's p.
 pub fn comparison_table(c: &crate::results::comparison::RunComparison) -> Table {
     let mut t = Table::new(
@@ -148,20 +145,10 @@ pub fn comparison_table(c: &crate::results::comparison::RunComparison) -> Table 
         ["Split", "Language", "Episodes", "ΔSR", "ΔSPL", "ΔOSR", "ΔnDTW", "ΔNE", "ΔTL", "gained / lost", "McNemar p"],
     );
     for g in &c.groups {
-        let cell = |m: &str, scale: f64, digits: usize| paired_cell(g.metrics.get(m), scale, digits);
-        t.push([
-            format!("{} {}", g.dataset, g.split),
-            g.language.clone().unwrap_or_else(|| "all".into()),
-            g.episodes.to_string(),
-            cell("SR", 100.0, 1),
-            cell("SPL", 100.0, 1),
-            cell("OSR", 100.0, 1),
-            cell("nDTW", 100.0, 1),
-            cell("NE", 1.0, 2),
-            cell("TL", 1.0, 2),
-            format!("{} / {}", g.gained.len(), g.lost.len()),
-            format!("{:.3}", g.mcnemar_p),
-        ]);
+        let mut row = vec![format!("{} {}", g.dataset, g.split), g.language.clone().unwrap_or_else(|| "all".into()), g.episodes.to_string()];
+        row.extend(delta_cells(&g.metrics));
+        row.extend([format!("{} / {}", g.gained.len(), g.lost.len()), format!("{:.3}", g.mcnemar_p)]);
+        t.push(row);
     }
     t.note("Rates in points, NE and TL in m. gained / lost: episodes that fail in A and succeed in B, and the other way; McNemar p is the exact two-sided test of those flips.");
     for (run, tag) in [(&c.a, "A"), (&c.b, "B")] {
