@@ -398,6 +398,8 @@ pub enum BenchCommand {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// OVL-MAP's grid map: time of one update and memory of a walk at 3 cm over 25 x 25 m.
+    Grid,
     /// Rays per second of the synth renderer on one thread.
     Render {
         #[arg(long, default_value_t = 40)]

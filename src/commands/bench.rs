@@ -74,6 +74,11 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 let _ = std::fs::remove_dir_all(&dir);
             }
         }
+        BenchCommand::Grid => {
+            for line in vln::maps::grid_bench::measure() {
+                outln!("{line}");
+            }
+        }
         BenchCommand::Render { cubes, size } => {
             let (count, secs, mrays) = vln::synth::render::bench_rays(cubes, size);
             outln!("{count} cubes of 6 x {size}^2 in {secs:.2} s on one thread: {mrays:.2} M rays/s (best of 3)");

@@ -2,6 +2,7 @@
 //! without knowing which kind of map an agent keeps.
 
 pub mod grid;
+pub mod grid_bench;
 pub mod topo;
 
 use crate::geometry::Point3;
