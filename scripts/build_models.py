@@ -77,15 +77,20 @@ TOKENIZERS = {"bert": V.bert_tokenizer, "xlmr": V.xlmr_tokenizer, "clip": V.clip
 # ---------------------------------------------------------------------------------------------
 # Real architectures (tiny and reference sizes)
 # ---------------------------------------------------------------------------------------------
-def vit(g, x, c, out_dim, pooling):
-    w, p = c["width"], c["patch"]
+def vit_tokens(g, x, w, p):
+    """Patch embedding of a 224 x 224 image, a class token in front and learned positions."""
     n_side = 224 // p
     t = g.conv(x, 3, w, p, stride=p, pad=0, gain=1.0)
     t = g.op("Transpose", [g.op("Reshape", [t, g.const([0, w, -1])])], perm=[0, 2, 1])
     cls = g.randn((1, 1, w), 0.02, "cls")
     shape = g.op("Concat", [g.batch_dim(x), g.const([1, w])], axis=0)
     t = g.op("Concat", [g.op("Expand", [cls, shape]), t], axis=1)
-    t = g.op("Add", [t, g.randn((1, n_side * n_side + 1, w), 0.02, "pos")])
+    return g.op("Add", [t, g.randn((1, n_side * n_side + 1, w), 0.02, "pos")])
+
+
+def vit(g, x, c, out_dim, pooling):
+    w, p = c["width"], c["patch"]
+    t = vit_tokens(g, x, w, p)
     if pooling == "clip":
         t = g.layernorm(t, w)  # ln_pre
     for _ in range(c["layers"]):
@@ -374,12 +379,7 @@ def build_lseg_image(g, c):
     w, p, hc = lc["width"], lc["patch"], lc["head"]
     n_side = 224 // p
     x = g.input("rgb", F32, ["N", 3, 224, 224])
-    t = g.conv(x, 3, w, p, stride=p, pad=0, gain=1.0)
-    t = g.op("Transpose", [g.op("Reshape", [t, g.const([0, w, -1])])], perm=[0, 2, 1])
-    cls = g.randn((1, 1, w), 0.02, "cls")
-    shape = g.op("Concat", [g.batch_dim(x), g.const([1, w])], axis=0)
-    t = g.op("Concat", [g.op("Expand", [cls, shape]), t], axis=1)
-    t = g.op("Add", [t, g.randn((1, n_side * n_side + 1, w), 0.02, "pos")])
+    t = vit_tokens(g, x, w, p)
     for _ in range(lc["layers"]):
         t = g.pre_ln_block(t, w, lc["heads"], lc["ff"], g.gelu)
     t = g.layernorm(t, w)

@@ -53,11 +53,11 @@ pub fn try_step(map: &NavMap, from: [f64; 2], to: [f64; 2], allow_sliding: bool)
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    /// 4 m x 4 m room with a wall at x >= 2.0 (free for x < 2).
-    fn half_room() -> NavMap {
+    /// 4 m x 4 m room with a wall at x >= 2.0 (free for x < 2); velocity.rs's tests use it too.
+    pub(crate) fn half_room() -> NavMap {
         let mut m = NavMap::new_blocked(0, 0.0, [0.0, 0.0], 0.05, 80, 80, 0.1);
         for r in 1..79 {
             for c in 1..40 {

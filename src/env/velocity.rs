@@ -289,17 +289,7 @@ mod tests {
         assert!((p[1] + 1.0 / 30.0).abs() < 1e-12);
     }
 
-    /// 4 m x 4 m room with a wall at x >= 2.0 (free for x < 2), as motion.rs tests it.
-    fn half_room() -> NavMap {
-        let mut m = NavMap::new_blocked(0, 0.0, [0.0, 0.0], 0.05, 80, 80, 0.1);
-        for r in 1..79 {
-            for c in 1..40 {
-                let i = m.index(c, r);
-                m.cells[i] = 1;
-            }
-        }
-        m
-    }
+    use crate::env::motion::tests::half_room;
 
     #[test]
     fn a_command_into_a_wall_collides_slides_with_sliding_and_stays_put_without() {

@@ -208,8 +208,26 @@ pub fn reproject(cube: &CubeFaces, heading: f64, hfov: f64, width: u32, height: 
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// A cube map (depth only) of a wall at z = -dist in front of the cube's centre, each
+    /// texel's face-frame z-depth rounded to millimetres as captures store it.
+    pub(crate) fn wall_cube(size: u32, dist: f64) -> CubeFaces {
+        let mut cube = CubeFaces::blank(size);
+        for face in FACES {
+            for v in 0..size {
+                for u in 0..size {
+                    let dir = cube.texel_ray(face, u, v);
+                    if dir.z < -1e-9 {
+                        let cam = face.camera_to_world().transpose() * (dir * (dist / -dir.z));
+                        cube.depth_mm[face.index()][(v * size + u) as usize] = (-cam.z * 1000.0).round() as u16;
+                    }
+                }
+            }
+        }
+        cube
+    }
 
     #[test]
     fn face_axes_point_where_named() {
@@ -256,20 +274,7 @@ mod tests {
     fn depth_of_a_plane_is_converted_per_ray() {
         // A wall 2 m in front (z = -2) seen by all faces that hit it: render it exactly,
         // then a view turned 30 degrees must report the z-depth of that plane along its axis.
-        let size = 64;
-        let mut cube = CubeFaces::blank(size);
-        for face in FACES {
-            for v in 0..size {
-                for u in 0..size {
-                    let dir = cube.texel_ray(face, u, v);
-                    if dir.z < -1e-9 {
-                        let t = 2.0 / -dir.z; // ray param to z = -2
-                        let cam = face.camera_to_world().transpose() * (dir * t);
-                        cube.depth_mm[face.index()][(v * size + u) as usize] = (-cam.z * 1000.0).round() as u16;
-                    }
-                }
-            }
-        }
+        let cube = wall_cube(64, 2.0);
         let h = 30f64.to_radians();
         let view = reproject(&cube, h, 60f64.to_radians(), 32, 32, Channels::Depth);
         for v in 0..32 {

@@ -904,23 +904,11 @@ mod tests {
 
     #[test]
     fn back_projection_of_a_replay_rendered_view_lands_on_the_rendered_wall() {
-        use crate::format::cubemap::{reproject, Channels, CubeFaces, FACES};
+        use crate::format::cubemap::{reproject, tests::wall_cube, Channels};
         // A cube map of a wall at z = -2 (camera at the cube's centre), as the replay stores
         // its lattice; a view at heading 30 degrees and hfov 60 rendered from it like
         // `ReplayEnv::observe`; its back-projection must lie on the wall.
-        let size = 64;
-        let mut cube = CubeFaces::blank(size);
-        for face in FACES {
-            for v in 0..size {
-                for u in 0..size {
-                    let dir = cube.texel_ray(face, u, v);
-                    if dir.z < -1e-9 {
-                        let cam = face.camera_to_world().transpose() * (dir * (2.0 / -dir.z));
-                        cube.depth_mm[face.index()][(v * size + u) as usize] = (-cam.z * 1000.0).round() as u16;
-                    }
-                }
-            }
-        }
+        let cube = wall_cube(64, 2.0);
         let (heading, hfov) = (30f64.to_radians(), 60f64.to_radians());
         let view = reproject(&cube, heading, hfov, 32, 24, Channels::Depth);
         let c = Camera { intrinsics: Intrinsics::from_hfov(32, 24, hfov).unwrap(), sensor_height: 1.25, min_depth: 0.0, max_depth: 10.0 };
