@@ -26,6 +26,9 @@ pub enum Command {
     /// Two runs over the same episodes, paired: B - A per metric with bootstrap intervals, the
     /// flipped episodes and McNemar's test, per split and language.
     Compare(CompareArgs),
+    /// One self-contained HTML page of a run: the summary with intervals, a sortable episode
+    /// table, a top-down plot of every episode and the distributions.
+    Report(ReportArgs),
     /// ONNX model tools.
     #[command(subcommand)]
     Models(ModelsCommand),
@@ -325,6 +328,19 @@ pub struct CompareArgs {
     /// Write the Markdown table to this file instead of standard output.
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A run folder (an unfinished run reports its finished episodes).
+    pub run: PathBuf,
+    /// Where to write the page (default: RUN/report.html).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Include the paired comparison with this run (`vln compare RUN OTHER`): differences
+    /// are OTHER - RUN.
+    #[arg(long)]
+    pub compare: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]

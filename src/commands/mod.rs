@@ -35,6 +35,7 @@ mod metrics;
 mod models;
 mod progress;
 mod regress;
+mod report;
 mod synth;
 mod table;
 mod train_data;
@@ -103,6 +104,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Metrics(args) => metrics::metrics(args),
         Command::Regress(args) => regress::regress(args),
         Command::Compare(args) => compare::compare(args),
+        Command::Report(args) => report::report(args),
         Command::Models(cmd) => models::models(cmd),
         Command::Table(args) => table::table(args),
         Command::Ablate(args) => ablate::ablate(args),

@@ -1,7 +1,10 @@
-//! Tables of results in Markdown, CSV, LaTeX and JSON.
+//! Tables of results in Markdown, CSV, LaTeX and JSON, and a run's HTML report (`vln report`).
 
 pub mod ablation;
+pub mod html;
 pub mod paper;
+pub mod plots;
+pub mod run_view;
 pub mod table;
 
 pub use table::Table;

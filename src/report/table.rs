@@ -48,6 +48,27 @@ impl Table {
         out
     }
 
+    /// The table as an HTML `<table>` (a caption, a header row and the notes after it).
+    pub fn html(&self) -> String {
+        let mut out = format!("<table><caption>{}</caption><thead><tr>", escape_html(&self.title));
+        for c in &self.columns {
+            out += &format!("<th>{}</th>", escape_html(c));
+        }
+        out += "</tr></thead><tbody>";
+        for r in &self.rows {
+            out += "<tr>";
+            for c in r {
+                out += &format!("<td>{}</td>", escape_html(c));
+            }
+            out += "</tr>";
+        }
+        out += "</tbody></table>";
+        for n in &self.notes {
+            out += &format!("<p class=\"note\">{}</p>", escape_html(n));
+        }
+        out
+    }
+
     pub fn csv(&self) -> String {
         let esc = |c: &String| if c.contains([',', '"', '\n']) { format!("\"{}\"", c.replace('"', "\"\"")) } else { c.clone() };
         let mut out = self.columns.iter().map(esc).collect::<Vec<_>>().join(",") + "\n";
@@ -79,6 +100,22 @@ impl Table {
     }
 }
 
+/// Text made safe to put in HTML, in an element or a quoted attribute.
+pub fn escape_html(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&#39;"),
+            _ => out.push(c),
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,5 +144,7 @@ mod tests {
         assert_eq!(t.csv(), "Split,SR\nval_seen,50.0\nval_unseen & more,12.5\n");
         assert!(t.latex().contains("val\\_unseen \\& more & 12.5 \\\\"));
         assert!(t.json().contains("\"title\": \"Demo\""));
+        assert!(t.html().contains("<td>val_unseen &amp; more</td>") && t.html().contains("<p class=\"note\">synthetic</p>"));
     }
 }
+

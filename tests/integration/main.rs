@@ -11,6 +11,7 @@ mod metrics;
 mod models;
 mod ovlmap;
 mod pipelines;
+mod report;
 mod robovln;
 mod smart;
 mod tables;
