@@ -8,6 +8,7 @@
 #   bash scripts/setup.sh                      # everything the main run and the tests need
 #   VLN_REFERENCE_MODELS=1 bash scripts/setup.sh   # also the full-size models (~2 GB, benchmarks)
 #   bash scripts/setup.sh --torch              # also .venv-torch (checkpoint export and its test)
+#   bash scripts/setup.sh --browser            # also Debian's chromium (the `vln report` browser test)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -56,4 +57,17 @@ if [[ " $* " == *" --torch "* ]]; then
     cp scripts/requirements-torch.txt .venv-torch/.requirements
   fi
   .venv-torch/bin/python -c 'import torch, transformers; print("torch", torch.__version__, "transformers", transformers.__version__)'
+fi
+
+# Opt-in: Debian's chromium for tests/integration/report.rs, which opens a `vln report` page
+# headless (console errors, the sort script, a screenshot). Installing needs root (or sudo).
+if [[ " $* " == *" --browser "* ]]; then
+  step "chromium (headless browser test)"
+  if ! command -v chromium >/dev/null 2>&1; then
+    sudo_=""
+    [ "$(id -u)" = 0 ] || sudo_="sudo -n"
+    $sudo_ apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq chromium >/dev/null
+  fi
+  chromium --version 2>/dev/null | head -1
 fi

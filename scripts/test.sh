@@ -6,7 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-bash scripts/setup.sh --torch  # .venv-torch too: tests/integration/torch_export.rs needs it
+# .venv-torch too (tests/integration/torch_export.rs) and chromium (tests/integration/report.rs)
+bash scripts/setup.sh --torch --browser
 
 printf '\n== cargo test\n'
 cargo test --release

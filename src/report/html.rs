@@ -20,12 +20,12 @@ const STYLE: &str = r#"
 body { font: 14px/1.4 system-ui, sans-serif; margin: 1.5em; color: #222; }
 h1 { font-size: 1.5em; margin-bottom: 0.2em; } h2 { margin-top: 1.6em; border-bottom: 1px solid #ddd; }
 table { border-collapse: collapse; margin: 0.6em 0; } caption { text-align: left; font-weight: 600; padding-bottom: 0.3em; }
-th, td { padding: 2px 8px; border-bottom: 1px solid #eee; text-align: right; } th:first-child, td:first-child { text-align: left; }
+th, td { white-space: nowrap; padding: 2px 8px; border-bottom: 1px solid #eee; text-align: right; } th:first-child, td:first-child { text-align: left; }
 table.sortable th { cursor: pointer; user-select: none; background: #f5f5f5; }
 table.sortable th[data-dir=asc]::after { content: " \25B2"; } table.sortable th[data-dir=desc]::after { content: " \25BC"; }
 .note, .meta { color: #555; } .warn { background: #fff3cd; border: 1px solid #e0c060; padding: 0.5em 0.8em; }
 .figs { display: flex; flex-wrap: wrap; gap: 14px; } .dist { display: flex; flex-wrap: wrap; gap: 14px; }
-figure.ep { margin: 0; width: 300px; font-size: 12px; } figure.ep figcaption { margin-top: 3px; }
+figure.ep { margin: 0; width: 300px; font-size: 12px; content-visibility: auto; contain-intrinsic-size: auto 300px auto 420px; } figure.ep figcaption { margin-top: 3px; }
 .map { background-size: 100% 100%; image-rendering: pixelated; border: 1px solid #ccc; } .map svg { display: block; }
 .ok { color: #1a7f37; font-weight: 600; } .fail { color: #b42318; font-weight: 600; }
 .legend span { margin-right: 1.2em; white-space: nowrap; } .legend i { display: inline-block; width: 12px; height: 12px; margin-right: 4px; vertical-align: -1px; }
@@ -177,7 +177,8 @@ fn episode_figures(view: &RunView, out: &mut String, styles: &mut String) -> Res
             let size = extent.pixels(PLOT_WIDTH);
             let plot = EpisodePlot {
                 reference: ep.map(|e| e.reference_path.clone()).unwrap_or_default(),
-                trajectory: r.trajectory.clone(),
+                // a turn leaves the position where it was: one point per place is the same line
+                trajectory: { let mut t = r.trajectory.clone(); t.dedup(); t },
                 start,
                 goal: ep.and_then(|e| e.goal()).map(|g| (g.position, g.radius)),
                 collisions: view.forward_step.get(&(r.dataset.clone(), r.split.clone())).map_or_else(Vec::new, |&s| collision_points(r, s)),

@@ -153,7 +153,7 @@ fn draw_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_d
         .x_label_area_size(36)
         .y_label_area_size(44)
         .build_cartesian_2d(x0..x1, 0.0..top)?;
-    chart.configure_mesh().disable_x_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 12)).x_label_formatter(&|v| format!("{v:.0}")).y_label_formatter(&|v| format!("{v:.0}")).draw()?;
+    chart.configure_mesh().disable_x_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 12)).x_label_formatter(&|v| tick(*v)).y_label_formatter(&|v| tick(*v)).draw()?;
     chart.draw_series(bars.iter().map(|b| {
         let pad = (b.to - b.from) * 0.06;
         Rectangle::new([(b.from + pad, 0.0), (b.to - pad, b.value)], REFERENCE.mix(0.8).filled())
@@ -162,6 +162,11 @@ fn draw_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_d
         Text::new(b.label.clone(), ((b.from + b.to) / 2.0, (b.value + top * 0.02).min(top * 0.95)), ("sans-serif", 11).into_font().color(&BLACK).pos(plotters::style::text_anchor::Pos::new(plotters::style::text_anchor::HPos::Center, plotters::style::text_anchor::VPos::Bottom)))
     }))?;
     Ok(())
+}
+
+/// An axis label: whole numbers without decimals, others with one.
+fn tick(v: f64) -> String {
+    if (v - v.round()).abs() < 1e-9 { format!("{v:.0}") } else { format!("{v:.1}") }
 }
 
 /// Equal-width bins from `lo` to `hi` (`n` of them): each value's bin index, the last bin
@@ -230,6 +235,11 @@ mod tests {
         let svg = bar_chart_svg("NE", "NE (m)", "episodes", &bars, None, (300, 200)).unwrap();
         assert!(svg.contains("n=5") && svg.contains("NE (m)"));
         assert_eq!(svg.matches("<rect").count() >= 3, true); // background + 2 bars
+    }
+
+    #[test]
+    fn ticks_drop_the_decimals_of_whole_numbers_only() {
+        assert_eq!((tick(2.0), tick(0.5), tick(12.25)), ("2".into(), "0.5".into(), "12.2".into()));
     }
 
     #[test]
