@@ -39,6 +39,9 @@ pub enum Command {
     Table(TableArgs),
     /// Run named variants of a base config and write one table in the paper's layout.
     Ablate(AblateArgs),
+    /// The error of lattice replay: an agent with exact observations (rendered at the true
+    /// pose) and at several lattice spacings, paired (docs/fidelity.md).
+    Fidelity(FidelityArgs),
     /// Score a config's waypoint predictor at lattice positions along the ground-truth paths
     /// (|Delta|, %Open, d_C, d_H as in FILD-Nav Table 3).
     Waypoints(WaypointsArgs),
@@ -476,6 +479,15 @@ pub enum TableFormat {
 #[derive(Debug, Args)]
 pub struct AblateArgs {
     /// The ablation config: a base eval config and [[variants]] of overrides (TOML).
+    #[arg(long)]
+    pub config: PathBuf,
+    #[command(flatten)]
+    pub run: RunOverrides,
+}
+
+#[derive(Debug, Args)]
+pub struct FidelityArgs {
+    /// The fidelity config: a base eval config, the synth plan, the spacings (TOML).
     #[arg(long)]
     pub config: PathBuf,
     #[command(flatten)]

@@ -30,6 +30,7 @@ mod bench;
 mod compare;
 mod episodes;
 mod eval;
+mod fidelity;
 mod landmarks;
 mod metrics;
 mod models;
@@ -105,6 +106,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Regress(args) => regress::regress(args),
         Command::Compare(args) => compare::compare(args),
         Command::Report(args) => report::report(args),
+        Command::Fidelity(args) => fidelity::fidelity(args),
         Command::Models(cmd) => models::models(cmd),
         Command::Table(args) => table::table(args),
         Command::Ablate(args) => ablate::ablate(args),

@@ -1,5 +1,6 @@
 //! One episode in a scene capture: pose, actions, collisions, observations, the trace.
 
+use super::exact::PoseRenderer;
 use super::motion::try_step;
 use super::velocity::{move_with_velocity, ActionSpace, ActionSpaceMismatch};
 use crate::format::capture::SceneCapture;
@@ -38,6 +39,7 @@ pub struct Observation {
     pub rgb: PinholeView,
     /// Depth as the profile delivers it (normalised to [0, 1] or metres), row-major.
     pub depth: Vec<f32>,
+    /// The lattice node the view comes from (with exact observations, the position's site).
     pub node: usize,
     pub heading: f64,
 }
@@ -57,6 +59,8 @@ pub enum EnvError {
 
 pub struct ReplayEnv<'a> {
     capture: &'a SceneCapture,
+    /// Exact observations: views rendered at the true pose instead of the nearest node's.
+    exact: Option<&'a dyn PoseRenderer>,
     map: &'a NavMap,
     profile: SensorProfile,
     pose: Pose,
@@ -90,6 +94,7 @@ impl<'a> ReplayEnv<'a> {
         let pose = Pose::new(start, quaternion_to_heading(episode.start_rotation));
         Ok(Self {
             capture,
+            exact: None,
             map,
             profile: capture.profile().clone(),
             pose,
@@ -117,6 +122,17 @@ impl<'a> ReplayEnv<'a> {
         env.dataset = dataset.to_string();
         env.action_space = action_space;
         Ok(env)
+    }
+
+    /// Observations rendered at the true pose by `renderer` (None: lattice replay).
+    pub fn with_exact(mut self, renderer: Option<&'a dyn PoseRenderer>) -> Self {
+        self.exact = renderer;
+        self
+    }
+
+    /// The renderer of exact observations, when this episode has them.
+    pub fn exact(&self) -> Option<&'a dyn PoseRenderer> {
+        self.exact
     }
 
     pub fn action_space(&self) -> &ActionSpace {
@@ -302,20 +318,30 @@ impl<'a> ReplayEnv<'a> {
         })
     }
 
-    /// Snap to the nearest lattice node and record the snap distance, as an observation does,
-    /// for agents that fetch their views themselves (through a feature cache).
+    /// Where an observation from the current position comes from, as an observation does,
+    /// for agents that fetch their views themselves (through a feature cache): the nearest
+    /// lattice node and its distance, recorded as a snap distance; with exact observations the
+    /// position's own site, at distance 0.
     pub fn snap_for_observation(&mut self) -> Result<(usize, f64), FormatError> {
-        let (node, snap) = self.snap()?;
+        let (site, snap) = match self.exact {
+            Some(r) => (r.site(self.pose.position) as usize, 0.0),
+            None => self.snap()?,
+        };
         self.snap_distances.push(snap);
-        Ok((node, snap))
+        Ok((site, snap))
     }
 
     /// Observation at the agent's heading plus `offset` radians (0 = straight ahead).
     pub fn observe(&mut self, offset: f64, channels: Channels) -> Result<Observation, FormatError> {
-        let (node, snap) = self.snap()?;
-        self.snap_distances.push(snap);
+        let (node, _) = self.snap_for_observation()?;
         let heading = wrap_angle(self.pose.heading + offset);
         let profile = self.profile.clone();
+        if let Some(r) = self.exact {
+            let blank = || PinholeView { width: 0, height: 0, rgb: vec![], depth: vec![] };
+            let rgb = if channels != Channels::Depth { r.view(self.pose.position, heading, Channels::Rgb) } else { blank() };
+            let depth = if channels != Channels::Rgb { r.view(self.pose.position, heading, Channels::Depth).depth.iter().map(|&d| depth_for_agent(&profile, d)).collect() } else { Vec::new() };
+            return Ok(Observation { rgb, depth, node, heading });
+        }
         let capture = self.capture;
         let cube = self.cube_at(node)?;
         let rgb = if channels != Channels::Depth { capture.view_from_cube(cube, heading, Channels::Rgb) } else { PinholeView { width: 0, height: 0, rgb: vec![], depth: vec![] } };

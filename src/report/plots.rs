@@ -164,6 +164,50 @@ fn draw_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_d
     Ok(())
 }
 
+/// One line of a line chart.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+    pub dashed: bool,
+}
+
+const SERIES_COLOURS: [RGBColor; 6] = [REFERENCE, AGENT, START, GOAL, VISITED, GHOST];
+
+/// A line chart with markers and a legend, as SVG.
+pub fn line_chart_svg(title: &str, x_desc: &str, y_desc: &str, series: &[Series], size: (u32, u32)) -> Result<String, PlotError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        draw_lines(&root, title, x_desc, y_desc, series).map_err(plot_err(title))?;
+        root.present().map_err(plot_err(title))?;
+    }
+    Ok(svg)
+}
+
+fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    let (x0, x1) = if x0.is_finite() && x1 > x0 { (x0 - 0.05 * (x1 - x0), x1 + 0.05 * (x1 - x0)) } else { (0.0, 1.0) };
+    let top = series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(0.0, f64::max).max(1.0) * 1.2;
+    let mut chart = ChartBuilder::on(root).caption(title, ("sans-serif", 16)).margin(10).x_label_area_size(36).y_label_area_size(44).build_cartesian_2d(x0..x1, 0.0..top)?;
+    chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 12)).x_label_formatter(&|v| tick(*v)).y_label_formatter(&|v| tick(*v)).draw()?;
+    for (i, s) in series.iter().enumerate() {
+        let c = SERIES_COLOURS[i % SERIES_COLOURS.len()];
+        let style = c.stroke_width(2);
+        let drawn = if s.dashed {
+            chart.draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, style))?
+        } else {
+            chart.draw_series(LineSeries::new(s.points.iter().copied(), style))?
+        };
+        drawn.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.9)).border_style(BLACK.mix(0.3)).label_font(("sans-serif", 12)).draw()?;
+    Ok(())
+}
+
 /// An axis label: whole numbers without decimals, others with one.
 fn tick(v: f64) -> String {
     if (v - v.round()).abs() < 1e-9 { format!("{v:.0}") } else { format!("{v:.1}") }
@@ -240,6 +284,17 @@ mod tests {
     #[test]
     fn ticks_drop_the_decimals_of_whole_numbers_only() {
         assert_eq!((tick(2.0), tick(0.5), tick(12.25)), ("2".into(), "0.5".into(), "12.2".into()));
+    }
+
+    #[test]
+    fn line_charts_draw_a_line_and_a_legend_entry_per_series() {
+        let series = vec![
+            Series { name: "|ΔSR|".into(), points: vec![(0.25, 0.0), (0.5, 1.7), (1.0, 5.0)], dashed: false },
+            Series { name: "|ΔSPL|".into(), points: vec![(0.25, 0.4), (0.5, 1.1), (1.0, 3.9)], dashed: true },
+        ];
+        let svg = line_chart_svg("fidelity", "spacing (m)", "points", &series, (500, 300)).unwrap();
+        assert!(svg.contains("|ΔSR|") && svg.contains("|ΔSPL|") && svg.contains("spacing (m)"));
+        assert!(svg.matches("<circle").count() >= 6, "a marker per point");
     }
 
     #[test]

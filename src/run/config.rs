@@ -61,6 +61,30 @@ pub struct EpisodesConfig {
     /// Run only these episode ids (empty = all).
     #[serde(default)]
     pub ids: Vec<String>,
+    /// Where observations come from: "lattice" (the capture's nearest node, the default) or
+    /// "exact" (rendered at the true pose; synthetic scenes only, with `plan`).
+    #[serde(default, skip_serializing_if = "Observations::is_lattice")]
+    pub observations: Observations,
+    /// The synth plan that generated the captures (exact observations rebuild the scenes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<PathBuf>,
+}
+
+/// Where an episode's observations come from (docs/fidelity.md).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Observations {
+    /// The nearest lattice node of the capture, reprojected to the heading.
+    #[default]
+    Lattice,
+    /// Rendered at the agent's true pose by the synth renderer.
+    Exact,
+}
+
+impl Observations {
+    pub fn is_lattice(&self) -> bool {
+        *self == Observations::Lattice
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -186,6 +210,9 @@ impl EvalConfig {
         }
         if cfg.episodes.limit == Some(0) {
             return Err(invalid("[episodes] limit must be at least 1 (leave it out to run every episode)".into()));
+        }
+        if cfg.episodes.observations == Observations::Exact && cfg.episodes.plan.is_none() {
+            return Err(invalid("[episodes] observations = \"exact\" needs `plan`: the synth plan that generated the captures (e.g. \"configs/synth.toml\"), to rebuild the scenes".into()));
         }
         let mut seen = std::collections::BTreeSet::new();
         for f in &cfg.episodes.files {

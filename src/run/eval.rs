@@ -2,12 +2,12 @@
 //! summary and tables. Per-episode results depend only on the run's identity (config, data,
 //! models), never on the thread count or the order episodes finish in.
 
-use super::config::{ConfigError, EvalConfig};
+use super::config::{ConfigError, EvalConfig, Observations};
 use super::folder::{FolderError, RunFolder};
 use super::progress::Reporter;
 use crate::agents::{self, AgentError, AgentFactory, BuildContext, EpisodeContext};
 use crate::env::replay::EnvError;
-use crate::env::ReplayEnv;
+use crate::env::{PoseRenderer, ReplayEnv};
 use crate::format::capture::SceneCapture;
 use crate::format::episodes::{Episode, EpisodeSet};
 use crate::format::validate::{capture_for, default_scenes_dir};
@@ -15,6 +15,7 @@ use crate::format::FormatError;
 use crate::metrics::{score_episode, MetricsError};
 use crate::nav::geodesic::DistanceField;
 use crate::results::{self, EpisodeKey, EpisodeRecord, FormatVersion, InputFile, ResultsError, RunIdentity, RunManifest, RunSummary, EPISODES_FILE, SUMMARY_FILE};
+use crate::synth::exact::SynthPoseRenderer;
 use crate::synth::plan::derive_seed;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -50,6 +51,10 @@ pub enum EvalError {
     Metrics { episode: String, source: MetricsError },
     #[error("scene {scene}: the capture has no navigability map")]
     NoMap { scene: String },
+    #[error(transparent)]
+    Exact(#[from] crate::synth::exact::ExactError),
+    #[error(transparent)]
+    SynthPlan(#[from] crate::synth::plan::PlanError),
 }
 
 impl EvalError {
@@ -95,7 +100,7 @@ pub fn utc_stamp() -> String {
 }
 
 /// Run one episode from reset to its end and score it.
-fn run_episode(cfg: &EvalConfig, config_hash: &str, factory: &dyn AgentFactory, capture: &SceneCapture, job: &Job) -> Result<EpisodeRecord, EvalError> {
+fn run_episode(cfg: &EvalConfig, config_hash: &str, factory: &dyn AgentFactory, capture: &SceneCapture, exact: Option<&dyn PoseRenderer>, job: &Job) -> Result<EpisodeRecord, EvalError> {
     let ep = job.episode;
     let mut record = EpisodeRecord::new(config_hash, job.dataset, job.split, ep);
     let goal = ep.goal().ok_or_else(|| EvalError::Metrics { episode: ep.episode_id.clone(), source: MetricsError::NoGoal { episode_id: ep.episode_id.clone() } })?;
@@ -111,7 +116,7 @@ fn run_episode(cfg: &EvalConfig, config_hash: &str, factory: &dyn AgentFactory, 
         record.excluded = Some("goal unreachable from the start".into());
         return Ok(record);
     }
-    let mut env = ReplayEnv::reset_in(capture, ep, cfg.metrics.max_steps, job.dataset, job.action_space)?;
+    let mut env = ReplayEnv::reset_in(capture, ep, cfg.metrics.max_steps, job.dataset, job.action_space)?.with_exact(exact);
     let ctx = EpisodeContext { episode: ep, goal_field: &field, seed: derive_seed(cfg.seed, &format!("{}/{}/{}", job.dataset, job.split, ep.episode_id)) };
     let mut agent = factory.new_agent()?;
     let mut headings = vec![env.pose().heading];
@@ -153,6 +158,8 @@ fn json<T: serde::Serialize>(v: &T) -> serde_json::Value {
 struct Plan<'a> {
     jobs: Vec<Job<'a>>,
     captures: BTreeMap<(String, String), SceneCapture>,
+    /// With exact observations, each capture's scene drawable at any pose.
+    exact: BTreeMap<(String, String), SynthPoseRenderer>,
 }
 
 /// Choose the episodes of every file, open and check their captures.
@@ -190,7 +197,16 @@ fn plan<'a>(cfg: &EvalConfig, sets: &'a [(PathBuf, EpisodeSet, String)]) -> Resu
             jobs.push(Job { order: jobs.len(), dataset: &set.info.dataset, split: &set.info.split, file, episode: ep, action_space: set.info.action_space });
         }
     }
-    Ok(Plan { jobs, captures })
+    let mut exact = BTreeMap::new();
+    if cfg.episodes.observations == Observations::Exact {
+        // checked when the config was parsed
+        let plan_path = cfg.episodes.plan.clone().unwrap_or_default();
+        let synth_plan = crate::synth::plan::SynthPlan::load(&plan_path)?;
+        for (key, capture) in &captures {
+            exact.insert(key.clone(), SynthPoseRenderer::for_capture(capture, &synth_plan, &plan_path)?);
+        }
+    }
+    Ok(Plan { jobs, captures, exact })
 }
 
 /// The identity of a run: everything its per-episode results depend on.
@@ -257,7 +273,8 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
         todo.par_iter().try_for_each(|job| {
             let capture = &plan.captures[&(job.dataset.to_string(), job.episode.scene_id.clone())];
             let wrap = |source: EvalError| EvalError::Episode { key: format!("{}/{}/{} ({})", job.dataset, job.split, job.episode.episode_id, job.file.display()), dir: dir.clone(), source: Box::new(source) };
-            let rec = run_episode(&cfg, &hash, factory.as_ref(), capture, job).map_err(wrap)?;
+            let exact = plan.exact.get(&(job.dataset.to_string(), job.episode.scene_id.clone())).map(|r| r as &dyn PoseRenderer);
+            let rec = run_episode(&cfg, &hash, factory.as_ref(), capture, exact, job).map_err(wrap)?;
             writer.lock().unwrap_or_else(|e| e.into_inner()).append(&rec).map_err(|e| wrap(e.into()))?;
             reporter.episode(&rec);
             Ok(())

@@ -41,10 +41,19 @@ pub fn model_err(e: ModelError) -> AgentError {
     AgentError::Model(e)
 }
 
+/// Where a step's views come from.
+enum ViewSource<'a> {
+    Cube(Arc<crate::format::cubemap::CubeFaces>),
+    Exact(&'a dyn crate::env::PoseRenderer),
+}
+
 /// The panorama the agent sees at one planning step.
 pub struct Panorama {
     pub scene: Arc<str>,
+    /// The lattice node the views come from (with exact observations, the position's site).
     pub node: usize,
+    /// Where the agent stood (exact observations are rendered there).
+    pub position: crate::geometry::Point3,
     /// Heading bucket of view 0 (straight ahead).
     pub bucket: i32,
     pub buckets_per_turn: i32,
@@ -64,7 +73,7 @@ impl Panorama {
         let h = env.pose().heading.to_degrees();
         let bucket = ((h / bucket_deg).round() as i32).rem_euclid(buckets_per_turn);
         let heading = wrap_angle((bucket as f64 * bucket_deg).to_radians());
-        Ok(Panorama { scene: env.capture().scene_id().into(), node, bucket, buckets_per_turn, heading, features: BTreeMap::new(), cube: None, rgb_views: BTreeMap::new() })
+        Ok(Panorama { scene: env.capture().scene_id().into(), node, position: env.pose().position, bucket, buckets_per_turn, heading, features: BTreeMap::new(), cube: None, rgb_views: BTreeMap::new() })
     }
 
     /// Heading bucket of clockwise view i.
@@ -84,21 +93,31 @@ impl Panorama {
         }
         let keys: Vec<FeatureKey> = (0..NUM_VIEWS).map(|i| FeatureKey::new(&self.scene, self.node as u32, self.view_bucket(i), &enc.name)).collect();
         let capture = env.capture();
+        let exact = env.exact();
+        let position = self.position;
         let profile: SensorProfile = env.profile().clone();
         let bpt = self.buckets_per_turn;
         let node = self.node;
         let (cube_slot, rgb_views) = (&mut self.cube, &mut self.rgb_views);
         let feats = cache
             .get_or_compute(&keys, |miss| {
-                let cube = match cube_slot {
-                    Some(c) => c.clone(),
-                    None => cube_slot.insert(Arc::new(capture.cube(node).map_err(|e| ModelError::Invalid(e.to_string()))?)).clone(),
+                // Lattice replay decodes the node's cube once per step; exact views are rendered.
+                let source = match exact {
+                    Some(r) => ViewSource::Exact(r),
+                    None => ViewSource::Cube(match cube_slot {
+                        Some(c) => c.clone(),
+                        None => cube_slot.insert(Arc::new(capture.cube(node).map_err(|e| ModelError::Invalid(e.to_string()))?)).clone(),
+                    }),
+                };
+                let view = |h: f64, ch: Channels| match &source {
+                    ViewSource::Cube(c) => capture.view_from_cube(c, h, ch),
+                    ViewSource::Exact(r) => r.view(position, h, ch),
                 };
                 let heading = |k: &FeatureKey| wrap_angle(k.heading as f64 * std::f64::consts::TAU / bpt as f64);
                 let batch = match enc.input {
                     ViewInput::ClipRgb | ViewInput::ImagenetRgb => {
                         let views: Vec<Arc<crate::format::cubemap::PinholeView>> =
-                            miss.iter().map(|k| rgb_views.entry(k.heading).or_insert_with(|| Arc::new(capture.view_from_cube(&cube, heading(k), Channels::Rgb))).clone()).collect();
+                            miss.iter().map(|k| rgb_views.entry(k.heading).or_insert_with(|| Arc::new(view(heading(k), Channels::Rgb))).clone()).collect();
                         let refs: Vec<(&[u8], usize, usize)> = views.iter().map(|v| (&v.rgb[..], v.width as usize, v.height as usize)).collect();
                         if enc.input == ViewInput::ClipRgb {
                             preprocess::clip_image_batch(&refs)?
@@ -110,7 +129,7 @@ impl Panorama {
                         let views: Vec<(Vec<f32>, usize, usize)> = miss
                             .iter()
                             .map(|k| {
-                                let v = capture.view_from_cube(&cube, heading(k), Channels::Depth);
+                                let v = view(heading(k), Channels::Depth);
                                 // what the agent's sensor reports, back in metres for the encoder
                                 let d = v.depth.iter().map(|&m| depth_metres(&profile, crate::env::replay::depth_for_agent(&profile, m))).collect();
                                 (d, v.width as usize, v.height as usize)
