@@ -5,12 +5,13 @@
 use super::channels::*;
 use super::cubemap::{self, Channels, CubeFace, CubeFaces, PinholeView, FACES};
 use super::error::FormatError;
+use super::foxglove_frames::{self as frames, face_frame, LATTICE_NODE_FRAME};
 use super::mcap_io::{foxglove_pose, timestamp, McapIn, McapOut};
 use crate::geometry::Point3;
 use crate::nav::graph::NavGraph;
 use crate::nav::NavMap;
 use crate::profile::SensorProfile;
-use foxglove::messages::{packed_element_field::NumericType, CompressedImage, Grid, PackedElementField, PoseInFrame, RawImage, Vector2};
+use foxglove::messages::{packed_element_field::NumericType, CompressedImage, FrameTransforms, Grid, PackedElementField, PoseInFrame, RawImage, Vector2};
 use foxglove::Decode;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -122,6 +123,11 @@ impl CaptureWriter {
         }
         out.write_json(SCENE_NAV_GRAPH, "vln.NavGraph", STATIC_TIME_NS, &header.graph)?;
         out.write_json(SCENE_LATTICE, "vln.Lattice", STATIC_TIME_NS, &header.lattice)?;
+        // The frames that do not move: the z-up root above Habitat's world, and the cube faces'
+        // optical frames at the cameras' height above the lattice node (docs/foxglove.md).
+        let mut tf = vec![frames::root_transform(STATIC_TIME_NS)];
+        tf.extend(frames::cube_face_transforms(STATIC_TIME_NS, LATTICE_NODE_FRAME, header.meta.profile.sensor_height));
+        out.write_proto(TF, STATIC_TIME_NS, &FrameTransforms { transforms: tf })?;
         out.end_chunk()?;
         Ok(Self {
             out,
@@ -143,9 +149,13 @@ impl CaptureWriter {
         let t = lattice_time(node);
         let n = self.nodes[node].clone();
         self.out.write_proto(LATTICE_POSE, t, &PoseInFrame { timestamp: Some(timestamp(t)), frame_id: WORLD_FRAME.into(), pose: Some(foxglove_pose(n.position, [0.0, 0.0, 0.0, 1.0])) })?;
+        let node_tf = frames::transform(t, WORLD_FRAME, LATTICE_NODE_FRAME, n.position, [0.0, 0.0, 0.0, 1.0]);
+        self.out.write_proto(TF, t, &FrameTransforms { transforms: vec![node_tf] })?;
         for face in FACES {
             let i = face.index();
-            let frame_id = format!("cube_{}", face.name());
+            let frame_id = face_frame(face);
+            let calibration = frames::pinhole_calibration(t, &frame_id, cube.size, cube.size, std::f64::consts::FRAC_PI_2);
+            self.out.write_proto(&format!("{CALIBRATION_PREFIX}{}", face.name()), t, &calibration)?;
             let png = encode_png_rgb(&cube.rgb[i], cube.size);
             self.out.write_proto(&format!("{RGB_PREFIX}{}", face.name()), t, &CompressedImage { timestamp: Some(timestamp(t)), frame_id: frame_id.clone(), data: png.into(), format: "png".into() })?;
             let depth: Vec<u8> = cube.depth_mm[i].iter().flat_map(|d| d.to_le_bytes()).collect();

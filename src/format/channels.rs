@@ -11,6 +11,10 @@ pub const SCENE_LATTICE: &str = "/scene/lattice";
 pub const LATTICE_POSE: &str = "/lattice/pose";
 pub const RGB_PREFIX: &str = "/lattice/rgb/";
 pub const DEPTH_PREFIX: &str = "/lattice/depth/";
+/// A cube face's `foxglove.CameraCalibration`, one per node and face (docs/foxglove.md).
+pub const CALIBRATION_PREFIX: &str = "/lattice/calibration/";
+/// `foxglove.FrameTransforms`: the frame tree (docs/foxglove.md), in captures and run exports.
+pub const TF: &str = "/tf";
 
 pub const DATASET_INFO: &str = "/dataset/info";
 pub const EPISODE: &str = "/episode";

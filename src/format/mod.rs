@@ -4,6 +4,7 @@ pub mod capture;
 pub mod channels;
 pub mod cubemap;
 pub mod episodes;
+pub mod foxglove_frames;
 pub mod manifest;
 pub mod mcap_io;
 pub mod error;
