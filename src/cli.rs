@@ -26,6 +26,9 @@ pub enum Command {
     /// Two runs over the same episodes, paired: B - A per metric with bootstrap intervals, the
     /// flipped episodes and McNemar's test, per split and language.
     Compare(CompareArgs),
+    /// Write a run in another tool's format (Foxglove MCAP).
+    #[command(subcommand)]
+    Export(ExportCommand),
     /// ONNX model tools.
     #[command(subcommand)]
     Models(ModelsCommand),
@@ -325,6 +328,23 @@ pub struct CompareArgs {
     /// Write the Markdown table to this file instead of standard output.
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ExportCommand {
+    /// A run's episodes as one MCAP file for Foxglove: the agent's pose over time, reference
+    /// path and goal, the graph at each planning step, the views the agent saw, and the frame
+    /// tree (docs/foxglove.md). An unfinished run exports the episodes it finished.
+    Foxglove {
+        /// The run folder.
+        run: PathBuf,
+        /// The file to write (default: RUN/foxglove.mcap).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Leave out the panorama views (the captures are then not read).
+        #[arg(long)]
+        no_views: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]

@@ -30,6 +30,7 @@ mod bench;
 mod compare;
 mod episodes;
 mod eval;
+mod export;
 mod landmarks;
 mod metrics;
 mod models;
@@ -103,6 +104,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Metrics(args) => metrics::metrics(args),
         Command::Regress(args) => regress::regress(args),
         Command::Compare(args) => compare::compare(args),
+        Command::Export(cmd) => export::export(cmd),
         Command::Models(cmd) => models::models(cmd),
         Command::Table(args) => table::table(args),
         Command::Ablate(args) => ablate::ablate(args),

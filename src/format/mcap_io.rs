@@ -111,6 +111,13 @@ impl McapOut {
         self.writer.flush().map_err(mcap_err(&self.path))
     }
 
+    /// Gives up: the temporary file is removed, nothing is left under the real name.
+    pub fn abandon(self) {
+        let tmp = self.tmp.clone();
+        drop(self);
+        let _ = std::fs::remove_file(tmp);
+    }
+
     pub fn finish(mut self) -> Result<(), FormatError> {
         self.writer.finish().map_err(mcap_err(&self.path))?;
         drop(self.writer);

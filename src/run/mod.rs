@@ -4,6 +4,7 @@ pub mod ablate;
 pub mod compare;
 pub mod config;
 pub mod eval;
+pub mod export_foxglove;
 pub mod folder;
 pub mod progress;
 pub mod regress;
