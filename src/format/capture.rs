@@ -75,7 +75,7 @@ pub struct SceneHeader {
     pub lattice: Lattice,
 }
 
-fn navmap_grid(map: &NavMap) -> Grid {
+pub(crate) fn navmap_grid(map: &NavMap) -> Grid {
     // The grid's x-y plane is mapped onto Habitat's x-z floor plane: +90 degrees about x.
     let h = std::f64::consts::FRAC_PI_4;
     Grid {

@@ -2,7 +2,8 @@
 //! (docs/foxglove.md): the agent's pose at every trajectory point, the episode's reference
 //! path and goal, the graph agents' topological map at every planning step as scene entities,
 //! and the panorama the agent saw at each planning step, each view an image on its own camera
-//! frame with its calibration, all under the frame tree of `format::foxglove_frames`.
+//! frame with its calibration, and the scene's navigability maps on the floor, all under the
+//! frame tree of `format::foxglove_frames`.
 //!
 //! Time: the episodes are laid one after another on one set of topics, in key order (dataset,
 //! split, episode id). Episode `e` starts at `T_e` (the first at [`T0_NS`]); trajectory point
@@ -17,7 +18,7 @@
 
 use crate::agents::perception::NUM_VIEWS;
 use crate::format::capture::SceneCapture;
-use crate::format::channels::{EPISODE_GOAL, EPISODE_REFERENCE_PATH, STATIC_TIME_NS, TF, WORLD_FRAME};
+use crate::format::channels::{EPISODE_GOAL, EPISODE_REFERENCE_PATH, SCENE_NAVMAP, STATIC_TIME_NS, TF, WORLD_FRAME};
 use crate::format::cubemap::Channels;
 use crate::format::episodes::{Episode, EpisodeSet};
 use crate::format::foxglove_frames as frames;
@@ -545,6 +546,15 @@ fn write_all(o: &mut Out, ctx: &Ctx, manifest: &results::RunManifest, kept: &[&E
         o.proto(EPISODE_REFERENCE_PATH, t0, &poses_in_frame(t0, ep.reference_path.iter().map(|&p| identity_pose(p)).collect()))?;
         o.proto(EPISODE_TRAJECTORY, t0, &poses_in_frame(t0, rec.trajectory.iter().zip(&rec.headings).map(|(&p, &h)| foxglove_pose(p, heading_to_quaternion(h))).collect()))?;
 
+        if options.views {
+            // The scene's floor plan under the episode: its navigability maps, drawn on the floor.
+            let capture = captures.get(run_json, &key, &rec.scene_id, profile, &mut report.warnings)?;
+            for map in &capture.header.navmaps {
+                let mut grid = crate::format::capture::navmap_grid(map);
+                grid.timestamp = Some(timestamp(t0));
+                o.proto(SCENE_NAVMAP, t0, &grid)?;
+            }
+        }
         let camera = frames::yawed_camera_rotation(0.0);
         for (i, (&p, &h)) in rec.trajectory.iter().zip(&rec.headings).enumerate() {
             let t = time(i);

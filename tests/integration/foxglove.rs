@@ -42,6 +42,9 @@ fn a_run_exports_and_every_message_decodes_against_its_foxglove_schema() {
     assert_eq!(count(&s, "/agent/pose"), points, "one pose per trajectory point");
     // one graph per planning step, plus the clearing update at each episode's start
     assert_eq!(count(&s, "/agent/graph"), steps + episodes);
+    // the tiny scene has one floor: its map under every episode
+    assert_eq!(count(&s, "/scene/navmap"), episodes);
+    assert_eq!(s["topics"]["/scene/navmap"]["schema"], "foxglove.Grid");
     for topic in ["/run/episode", "/episode/goal", "/episode/reference_path", "/episode/markers", "/episode/trajectory"] {
         assert_eq!(count(&s, topic), episodes, "{topic}");
     }
@@ -101,6 +104,7 @@ fn a_run_exports_and_every_message_decodes_against_its_foxglove_schema() {
     let (_, s) = check(&part, t.path());
     assert_eq!(count(&s, "/run/episode"), 5);
     assert_eq!(count(&s, "/agent/view_00/image"), 0);
+    assert_eq!(count(&s, "/scene/navmap"), 0);
 }
 
 #[test]
