@@ -29,6 +29,9 @@ pub enum Command {
     /// One self-contained HTML page of a run: the summary with intervals, a sortable episode
     /// table, a top-down plot of every episode and the distributions.
     Report(ReportArgs),
+    /// Write a run in another tool's format (Foxglove MCAP).
+    #[command(subcommand)]
+    Export(ExportCommand),
     /// ONNX model tools.
     #[command(subcommand)]
     Models(ModelsCommand),
@@ -344,6 +347,23 @@ pub struct ReportArgs {
     /// are OTHER - RUN.
     #[arg(long)]
     pub compare: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ExportCommand {
+    /// A run's episodes as one MCAP file for Foxglove: the agent's pose over time, reference
+    /// path and goal, the graph at each planning step, the views the agent saw, and the frame
+    /// tree (docs/foxglove.md). An unfinished run exports the episodes it finished.
+    Foxglove {
+        /// The run folder.
+        run: PathBuf,
+        /// The file to write (default: RUN/foxglove.mcap).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Leave out the panorama views (the captures are then not read).
+        #[arg(long)]
+        no_views: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]

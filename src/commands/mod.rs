@@ -30,6 +30,7 @@ mod bench;
 mod compare;
 mod episodes;
 mod eval;
+mod export;
 mod fidelity;
 mod landmarks;
 mod metrics;
@@ -107,6 +108,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Compare(args) => compare::compare(args),
         Command::Report(args) => report::report(args),
         Command::Fidelity(args) => fidelity::fidelity(args),
+        Command::Export(cmd) => export::export(cmd),
         Command::Models(cmd) => models::models(cmd),
         Command::Table(args) => table::table(args),
         Command::Ablate(args) => ablate::ablate(args),
