@@ -409,6 +409,16 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 200)]
         samples: usize,
     },
+    /// What exact observations cost: a 12-view RGB-D panorama served from the nearest lattice
+    /// node against one rendered at the true pose (docs/fidelity.md).
+    Observe {
+        capture: PathBuf,
+        /// The synth plan that made the capture (exact observations rebuild the scene).
+        #[arg(long, default_value = "configs/synth.toml")]
+        plan: PathBuf,
+        #[arg(long, default_value_t = 40)]
+        samples: usize,
+    },
     /// Time `vln eval` runs of configs (wall time, episodes per second).
     Eval {
         configs: Vec<PathBuf>,
@@ -508,8 +518,12 @@ pub struct AblateArgs {
 #[derive(Debug, Args)]
 pub struct FidelityArgs {
     /// The fidelity config: a base eval config, the synth plan, the spacings (TOML).
-    #[arg(long)]
-    pub config: PathBuf,
+    #[arg(long, required_unless_present = "from")]
+    pub config: Option<PathBuf>,
+    /// Rewrite fidelity.md and fidelity.svg of a finished fidelity folder from its
+    /// fidelity.json, running nothing.
+    #[arg(long, conflicts_with = "config")]
+    pub from: Option<PathBuf>,
     #[command(flatten)]
     pub run: RunOverrides,
 }

@@ -61,6 +61,49 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
             outln!("| fetch one RGB + depth view by (node, heading) (median) | {:.2} ms |", med(&mut view_ms));
             outln!("| chunks read per fetch | {:.2} |", chunks as f64 / samples as f64);
         }
+        BenchCommand::Observe { capture, plan, samples } => {
+            use vln::env::PoseRenderer as _;
+            let c = SceneCapture::open(&capture)?;
+            let synth_plan = vln::synth::plan::SynthPlan::load(&plan)?;
+            let exact = vln::synth::exact::SynthPoseRenderer::for_capture(&c, &synth_plan, &plan)?;
+            let n = c.node_count();
+            let (mut lattice_ms, mut exact_ms) = (Vec::new(), Vec::new());
+            for i in 0..samples {
+                // Off-lattice poses: a node moved 0.17 m (about the mean snap distance), fixed sequence.
+                let node = (i * 7919) % n;
+                let a = (i * 37 % 360) as f64;
+                let p = c.header.lattice.nodes[node].position;
+                let pos = [p[0] + 0.17 * a.to_radians().cos(), p[1], p[2] + 0.17 * a.to_radians().sin()];
+                let heading = ((i * 15) % 360) as f64;
+                let t0 = Instant::now();
+                let (near, _) = c.nearest_node(pos).unwrap_or((node, 0.0));
+                let cube = c.cube(near)?;
+                for v in 0..12 {
+                    let h = (heading - 30.0 * v as f64).to_radians();
+                    std::hint::black_box((c.view_from_cube(&cube, h, Channels::Rgb), c.view_from_cube(&cube, h, Channels::Depth)));
+                }
+                let t1 = Instant::now();
+                for v in 0..12 {
+                    let h = (heading - 30.0 * v as f64).to_radians();
+                    std::hint::black_box((exact.view(pos, h, Channels::Rgb), exact.view(pos, h, Channels::Depth)));
+                }
+                let t2 = Instant::now();
+                lattice_ms.push((t1 - t0).as_secs_f64() * 1e3);
+                exact_ms.push((t2 - t1).as_secs_f64() * 1e3);
+            }
+            let med = |v: &mut Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let (l, e) = (med(&mut lattice_ms), med(&mut exact_ms));
+            let p = c.profile();
+            outln!("| figure | value |\n|---|---|");
+            outln!("| capture | {} ({n} nodes, {} px faces) |", capture.display(), c.header.lattice.face_size);
+            outln!("| panorama | 12 views, RGB {}x{} + depth {}x{} each |", p.rgb_width, p.rgb_height, p.depth_width, p.depth_height);
+            outln!("| lattice: decode the nearest node's cube, reproject 12 view pairs (median) | {l:.1} ms |");
+            outln!("| exact: render 12 view pairs at the pose, {} rayon threads (median) | {e:.1} ms |", rayon::current_num_threads());
+            outln!("| exact / lattice | {:.1}x |", e / l);
+        }
         BenchCommand::Eval { configs, threads } => {
             outln!("| config | agent | episodes | threads | wall s | episodes/s | rows (split: SR, SPL) |\n|---|---|---:|---:|---:|---:|---|");
             for path in configs {

@@ -288,10 +288,23 @@ pub fn run_fidelity(cfg: &FidelityConfig, source: &Path, opts: &AblateOptions, r
         spacings,
     };
     io::write_json(&outcome.dir.join(FIDELITY_FILE), &report)?;
-    let markdown = fidelity_markdown(&report);
-    io::write_atomic(&outcome.dir.join("fidelity.md"), markdown.as_bytes())?;
-    io::write_atomic(&outcome.dir.join("fidelity.svg"), fidelity_plot(&report)?.as_bytes())?;
+    let markdown = write_outputs(&outcome.dir, &report)?;
     Ok(FidelityOutcome { dir: outcome.dir, report, markdown })
+}
+
+/// fidelity.md and fidelity.svg of a report; returns the Markdown.
+fn write_outputs(dir: &Path, report: &FidelityReport) -> Result<String, FidelityError> {
+    let markdown = fidelity_markdown(report);
+    io::write_atomic(&dir.join("fidelity.md"), markdown.as_bytes())?;
+    io::write_atomic(&dir.join("fidelity.svg"), fidelity_plot(report)?.as_bytes())?;
+    Ok(markdown)
+}
+
+/// Rewrites fidelity.md and fidelity.svg of a finished fidelity folder from its fidelity.json.
+pub fn rewrite_outputs(dir: &Path) -> Result<FidelityReport, FidelityError> {
+    let report: FidelityReport = io::read_json(&dir.join(FIDELITY_FILE))?;
+    write_outputs(dir, &report)?;
+    Ok(report)
 }
 
 fn pts(d: &PairedDifference) -> String {
@@ -381,8 +394,18 @@ pub fn fidelity_plot(r: &FidelityReport) -> Result<String, crate::report::plots:
                 .collect();
             series.push(Series { name: format!("|Δ{metric}| {dataset} {split}"), points, dashed: metric == "SPL" });
         }
+        // How many outcomes the approximation changes, whatever their balance.
+        let flips: Vec<(f64, f64)> = r
+            .spacings
+            .iter()
+            .filter_map(|s| {
+                let f = s.splits.iter().find(|f| &f.dataset == dataset && &f.split == split)?;
+                Some((s.spacing, 100.0 * (f.gained.len() + f.lost.len()) as f64 / f.episodes.max(1) as f64))
+            })
+            .collect();
+        series.push(Series { name: format!("flipped episodes (%) {dataset} {split}"), points: flips, dashed: false });
     }
-    line_chart_svg(&format!("Lattice replay against exact observations ({})", r.agent), "lattice spacing (m)", "|difference| (points)", &series, (640, 400))
+    line_chart_svg(&format!("Lattice replay against exact observations ({})", r.agent), "lattice spacing (m)", "|difference| (points), flipped (% of episodes)", &series, (640, 400))
 }
 
 #[cfg(test)]

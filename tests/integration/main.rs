@@ -4,6 +4,7 @@ mod compare;
 mod eval;
 mod etpnav;
 mod format;
+mod fidelity;
 mod foxglove;
 mod fuzz;
 mod landmarks;
