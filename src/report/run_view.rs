@@ -64,12 +64,6 @@ impl RunView {
     }
 }
 
-fn seed_and_resamples(config: &serde_json::Value) -> (u64, usize) {
-    let seed = config.get("seed").and_then(|s| s.as_u64()).unwrap_or(0);
-    let resamples = config.get("metrics").and_then(|m| m.get("bootstrap_resamples")).and_then(|r| r.as_u64()).map_or(crate::metrics::aggregate::BOOTSTRAP_RESAMPLES, |r| r as usize).max(1);
-    (seed, resamples)
-}
-
 /// Reads a run folder, its episodes files and its captures.
 pub fn load_run(dir: &Path) -> Result<RunView, ReportError> {
     let manifest = io::load_manifest(dir)?;
@@ -81,7 +75,7 @@ pub fn load_run(dir: &Path) -> Result<RunView, ReportError> {
     let rows = match &summary {
         Some(s) => s.rows.clone(),
         None => {
-            let (seed, resamples) = seed_and_resamples(&manifest.config);
+            let (seed, resamples) = results::bootstrap_settings(&manifest.config);
             results::summarize(&records, seed, resamples)
         }
     };

@@ -108,6 +108,14 @@ fn diff_values(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &m
     }
 }
 
+/// The bootstrap seed and resample count a run's effective config (`run.json`'s `config`)
+/// gives its intervals: `seed`, and `[metrics] bootstrap_resamples` or the default.
+pub fn bootstrap_settings(config: &serde_json::Value) -> (u64, usize) {
+    let seed = config.get("seed").and_then(|s| s.as_u64()).unwrap_or(0);
+    let resamples = config.get("metrics").and_then(|m| m.get("bootstrap_resamples")).and_then(|r| r.as_u64()).map_or(crate::metrics::aggregate::BOOTSTRAP_RESAMPLES, |r| r as usize).max(1);
+    (seed, resamples)
+}
+
 pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

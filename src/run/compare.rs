@@ -73,8 +73,7 @@ pub fn compare_runs(a: &Path, b: &Path) -> Result<RunComparison, CompareError> {
     if common.is_empty() {
         return Err(CompareError::Disjoint { a: a.to_path_buf(), b: b.to_path_buf() });
     }
-    let seed = config.get("seed").and_then(|s| s.as_u64()).unwrap_or(0);
-    let resamples = config.get("metrics").and_then(|m| m.get("bootstrap_resamples")).and_then(|r| r.as_u64()).map_or(crate::metrics::aggregate::BOOTSTRAP_RESAMPLES, |r| r as usize).max(1);
+    let (seed, resamples) = results::bootstrap_settings(&config);
     // (dataset, split) rows, then a row per language where a split has more than one.
     let mut groups: BTreeMap<(String, String), BTreeMap<String, Vec<&EpisodeKey>>> = BTreeMap::new();
     for k in &common {

@@ -189,12 +189,36 @@ fn quantiles(mut v: Vec<f64>) -> [f64; 4] {
 pub fn run_fidelity(cfg: &FidelityConfig, source: &Path, opts: &AblateOptions, reporter: &dyn Reporter) -> Result<FidelityOutcome, FidelityError> {
     let plan = SynthPlan::load(&cfg.plan)?;
     let default_spacing = cfg.default_spacing.unwrap_or(plan.lattice_spacing);
-    // The base with the common overrides, to learn which scenes the episodes need.
-    let mut base: toml::Table = {
-        let text = std::fs::read_to_string(&cfg.base).map_err(|source| FidelityError::Io { path: cfg.base.clone(), source })?;
-        toml::from_str(&text).map_err(|e| FidelityError::Parse { path: cfg.base.clone(), message: e.to_string().trim_end().to_string() })?
-    };
     let common = flatten_overrides(&cfg.set);
+    let captures_of = |s: f64| cfg.captures.join(spacing_name(s));
+    // The exact run first: an ablation pairs every variant with its first.
+    let with = |extra: Vec<(&str, toml::Value)>| -> toml::Table {
+        let mut t: toml::Table = common.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        for (k, v) in extra {
+            t.insert(k.to_string(), v);
+        }
+        t
+    };
+    let mut variants = vec![VariantConfig {
+        name: "exact".into(),
+        row: None,
+        set: with(vec![("episodes.observations", "exact".into()), ("episodes.plan", cfg.plan.display().to_string().into())]),
+    }];
+    for &s in &cfg.spacings {
+        variants.push(VariantConfig { name: format!("lattice {} m", spacing_name(s)), row: None, set: with(vec![("episodes.scenes", captures_of(s).display().to_string().into())]) });
+    }
+    let ablation = AblationConfig {
+        name: cfg.name.clone(),
+        base: Base::Path(cfg.base.clone()),
+        paper: None,
+        table: None,
+        metrics: vec!["SR".into(), "SPL".into(), "nDTW".into(), "NE".into()],
+        references: None,
+        output: AblationOutput { dir: cfg.output.clone().unwrap_or_else(|| PathBuf::from("results/fidelity")) },
+        variants,
+    };
+    // The base with the common overrides, to learn which scenes the episodes need.
+    let mut base = ablation.base_table()?;
     for (k, v) in &common {
         apply_override(&mut base, k, v.clone()).map_err(|reason| FidelityError::Invalid { path: source.to_path_buf(), reason: format!("set.{k}: {reason}") })?;
     }
@@ -214,40 +238,8 @@ pub fn run_fidelity(cfg: &FidelityConfig, source: &Path, opts: &AblateOptions, r
     }
     let mut capture_stats = BTreeMap::new();
     for &s in &cfg.spacings {
-        let dir = cfg.captures.join(spacing_name(s));
-        capture_stats.insert(spacing_name(s), (dir.clone(), ensure_captures(&plan, s, &dir, &scenes, &profiles)?));
+        capture_stats.insert(spacing_name(s), ensure_captures(&plan, s, &captures_of(s), &scenes, &profiles)?);
     }
-
-    // The exact run first: an ablation pairs every variant with its first.
-    let with = |extra: Vec<(&str, toml::Value)>| -> toml::Table {
-        let mut t = toml::Table::new();
-        for (k, v) in &common {
-            t.insert(k.clone(), v.clone());
-        }
-        for (k, v) in extra {
-            t.insert(k.to_string(), v);
-        }
-        t
-    };
-    let mut variants = vec![VariantConfig {
-        name: "exact".into(),
-        row: None,
-        set: with(vec![("episodes.observations", "exact".into()), ("episodes.plan", cfg.plan.display().to_string().into())]),
-    }];
-    for &s in &cfg.spacings {
-        let dir = &capture_stats[&spacing_name(s)].0;
-        variants.push(VariantConfig { name: format!("lattice {} m", spacing_name(s)), row: None, set: with(vec![("episodes.scenes", dir.display().to_string().into())]) });
-    }
-    let ablation = AblationConfig {
-        name: cfg.name.clone(),
-        base: Base::Path(cfg.base.clone()),
-        paper: None,
-        table: None,
-        metrics: vec!["SR".into(), "SPL".into(), "nDTW".into(), "NE".into()],
-        references: None,
-        output: AblationOutput { dir: cfg.output.clone().unwrap_or_else(|| PathBuf::from("results/fidelity")) },
-        variants,
-    };
     let outcome = run_ablation(&ablation, source, opts, reporter)?;
     let exact = &outcome.summary.variants[0];
 
@@ -273,7 +265,7 @@ pub fn run_fidelity(cfg: &FidelityConfig, source: &Path, opts: &AblateOptions, r
                 snap: quantiles(snaps),
             });
         }
-        let (_, (bytes, nodes)) = &capture_stats[&spacing_name(s)];
+        let (bytes, nodes) = &capture_stats[&spacing_name(s)];
         spacings.push(SpacingFidelity { spacing: s, run_dir: v.run_dir.clone(), capture_bytes: *bytes, lattice_nodes: *nodes, episodes_per_second: v.summary.episodes_per_second, splits });
     }
     let report = FidelityReport {
