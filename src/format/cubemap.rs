@@ -155,8 +155,137 @@ pub enum Channels {
     Both,
 }
 
-/// Reproject a pinhole view at `heading` (yaw, radians) and `hfov` from the cube map.
+/// Which cube texel each pixel of a view reads: for pixel i, `face * size^2 + row * size + col`.
+/// It depends only on the view's heading and intrinsics and on the cube's face size, never on
+/// the node, so serving a view is a gather over the decoded cube (headings repeat: a start
+/// heading plus multiples of the turn angle, or the panorama's heading buckets).
+struct TexelTable {
+    texels: Vec<u32>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct TableKey {
+    heading: u64,
+    hfov: u64,
+    width: u32,
+    height: u32,
+    cube: u32,
+}
+
+/// Tables kept at most (each is 4 bytes a pixel: 200 KB for a 224 x 224 view); past this the
+/// cache starts again, which only costs rebuilding.
+const MAX_TABLES: usize = 1024;
+
+fn texel_table(heading: f64, hfov: f64, width: u32, height: u32, size: u32) -> std::sync::Arc<TexelTable> {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    static TABLES: OnceLock<Mutex<HashMap<TableKey, Arc<TexelTable>>>> = OnceLock::new();
+    let key = TableKey { heading: heading.to_bits(), hfov: hfov.to_bits(), width, height, cube: size };
+    let tables = TABLES.get_or_init(Default::default);
+    if let Some(t) = tables.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+        return t.clone();
+    }
+    // pixel_ray's arithmetic, hoisted: the focal length and the rotation are per view.
+    let f = (width as f64 / 2.0) / (hfov / 2.0).tan();
+    let (sh, ch) = heading.sin_cos();
+    let s = size as usize;
+    let mut texels = Vec::with_capacity(width as usize * height as usize);
+    for v in 0..height {
+        let y = -(v as f64 + 0.5 - height as f64 / 2.0) / f;
+        for u in 0..width {
+            let x = (u as f64 + 0.5 - width as f64 / 2.0) / f;
+            // yaw(heading) * (x, y, -1)
+            let dir = Vector3::new(ch * x - sh, y, -sh * x - ch);
+            let (face, tu, tv) = lookup(&dir, size);
+            texels.push((face.index() * s * s + tv as usize * s + tu as usize) as u32);
+        }
+    }
+    let table = Arc::new(TexelTable { texels });
+    let mut map = tables.lock().unwrap_or_else(|e| e.into_inner());
+    if map.len() >= MAX_TABLES {
+        map.clear();
+    }
+    map.insert(key, table.clone());
+    table
+}
+
+/// |ray| of each pixel of a view (its camera-frame z is -1), and of each face texel, for the
+/// depth conversion; neither depends on the heading.
+fn ray_norms(width: u32, height: u32, f: f64) -> Vec<f64> {
+    let mut out = Vec::with_capacity(width as usize * height as usize);
+    for v in 0..height {
+        let y = -(v as f64 + 0.5 - height as f64 / 2.0) / f;
+        for u in 0..width {
+            let x = (u as f64 + 0.5 - width as f64 / 2.0) / f;
+            out.push((x * x + y * y + 1.0).sqrt());
+        }
+    }
+    out
+}
+
+fn texel_norms(size: u32) -> Vec<f64> {
+    let s = size as usize;
+    let half = size as f64 / 2.0;
+    (0..s * s)
+        .map(|i| {
+            let x = ((i % s) as f64 + 0.5 - half) / half;
+            let y = ((i / s) as f64 + 0.5 - half) / half;
+            (x * x + y * y + 1.0).sqrt()
+        })
+        .collect()
+}
+
+/// Reproject a pinhole view at `heading` (yaw, radians) and `hfov` from the cube map: a gather
+/// through the view's cached [`TexelTable`].
 pub fn reproject(cube: &CubeFaces, heading: f64, hfov: f64, width: u32, height: u32, channels: Channels) -> PinholeView {
+    let want_rgb = channels != Channels::Depth;
+    let want_depth = channels != Channels::Rgb;
+    let n = (width * height) as usize;
+    let table = texel_table(heading, hfov, width, height, cube.size);
+    let s2 = cube.size as usize * cube.size as usize;
+    let mut rgb = if want_rgb { vec![0u8; n * 3] } else { Vec::new() };
+    let mut depth = if want_depth { vec![0f32; n] } else { Vec::new() };
+    if want_rgb {
+        for (px, &t) in rgb.chunks_exact_mut(3).zip(&table.texels) {
+            let (fi, ti) = (t as usize / s2, t as usize % s2);
+            px.copy_from_slice(&cube.rgb[fi][ti * 3..ti * 3 + 3]);
+        }
+    }
+    if want_depth {
+        let f = (width as f64 / 2.0) / (hfov / 2.0).tan();
+        let (pixel_norm, texel_norm) = norm_tables(width, height, f, cube.size);
+        for ((d, &t), &ray_norm) in depth.iter_mut().zip(&table.texels).zip(pixel_norm.iter()) {
+            let (fi, ti) = (t as usize / s2, t as usize % s2);
+            let z_face = cube.depth_mm[fi][ti] as f64 / 1000.0;
+            if z_face > 0.0 {
+                // Range along the texel's ray (its camera-frame z is -1), then z-depth along
+                // the requested ray (whose camera-frame z is also -1).
+                let range = z_face * texel_norm[ti];
+                *d = (range / ray_norm) as f32;
+            }
+        }
+    }
+    PinholeView { width, height, rgb, depth }
+}
+
+/// [`ray_norms`] and [`texel_norms`] of a view size and cube size, built once each.
+fn norm_tables(width: u32, height: u32, f: f64, size: u32) -> (std::sync::Arc<Vec<f64>>, std::sync::Arc<Vec<f64>>) {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    type Norms = HashMap<(u32, u32, u64, u32), (Arc<Vec<f64>>, Arc<Vec<f64>>)>;
+    static NORMS: OnceLock<Mutex<Norms>> = OnceLock::new();
+    let key = (width, height, f.to_bits(), size);
+    let mut map = NORMS.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    if map.len() >= MAX_TABLES {
+        map.clear();
+    }
+    map.entry(key).or_insert_with(|| (Arc::new(ray_norms(width, height, f)), Arc::new(texel_norms(size)))).clone()
+}
+
+/// The reprojection without tables: every pixel's texel looked up afresh. Kept for the test
+/// that the gather gives the same bytes.
+#[cfg(test)]
+pub(crate) fn reproject_direct(cube: &CubeFaces, heading: f64, hfov: f64, width: u32, height: u32, channels: Channels) -> PinholeView {
     let want_rgb = channels != Channels::Depth;
     let want_depth = channels != Channels::Rgb;
     let n = (width * height) as usize;
@@ -210,6 +339,32 @@ pub fn reproject(cube: &CubeFaces, heading: f64, hfov: f64, width: u32, height: 
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn the_gather_gives_the_bytes_of_the_direct_reprojection() {
+        // a cube of distinct texels, so any wrong texel shows
+        let size = 64u32;
+        let mut cube = CubeFaces::blank(size);
+        for f in 0..6 {
+            for (i, c) in cube.rgb[f].iter_mut().enumerate() {
+                *c = (i * 7 + f * 31) as u8;
+            }
+            for (i, d) in cube.depth_mm[f].iter_mut().enumerate() {
+                *d = (500 + i * 3 + f * 101) as u16;
+            }
+        }
+        for (k, heading) in [0.0, 0.3, -1.2, 2.9, std::f64::consts::PI, 15f64.to_radians() * 7.0].into_iter().enumerate() {
+            let (w, h) = if k % 2 == 0 { (37, 23) } else { (48, 48) };
+            for ch in [Channels::Rgb, Channels::Depth, Channels::Both] {
+                let a = reproject(&cube, heading, 79f64.to_radians(), w, h, ch);
+                let b = reproject_direct(&cube, heading, 79f64.to_radians(), w, h, ch);
+                assert_eq!(a.rgb, b.rgb, "heading {heading} {ch:?}");
+                assert_eq!(a.depth.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), b.depth.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), "heading {heading} {ch:?}");
+                // a second call reads the cached table
+                assert_eq!(reproject(&cube, heading, 79f64.to_radians(), w, h, ch).rgb, a.rgb);
+            }
+        }
+    }
 
     /// A cube map (depth only) of a wall at z = -dist in front of the cube's centre, each
     /// texel's face-frame z-depth rounded to millimetres as captures store it.
