@@ -292,19 +292,7 @@ pub(crate) fn reproject_direct(cube: &CubeFaces, heading: f64, hfov: f64, width:
     let mut rgb = if want_rgb { vec![0u8; n * 3] } else { Vec::new() };
     let mut depth = if want_depth { vec![0f32; n] } else { Vec::new() };
     let s = cube.size as usize;
-    // |ray| of every face texel (the same table for all six faces), for the depth conversion.
-    let half = cube.size as f64 / 2.0;
-    let texel_norm: Vec<f64> = if want_depth {
-        (0..s * s)
-            .map(|i| {
-                let x = ((i % s) as f64 + 0.5 - half) / half;
-                let y = ((i / s) as f64 + 0.5 - half) / half;
-                (x * x + y * y + 1.0).sqrt()
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let texel_norm = if want_depth { texel_norms(cube.size) } else { Vec::new() };
     // pixel_ray's arithmetic, hoisted: the focal length and the rotation are per view.
     let f = (width as f64 / 2.0) / (hfov / 2.0).tan();
     let (sh, ch) = heading.sin_cos();
