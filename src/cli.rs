@@ -19,6 +19,9 @@ pub enum Command {
     Episodes(EpisodesCommand),
     /// Run an agent over episodes and score it (VLN-CE metrics).
     Eval(EvalArgs),
+    /// Join the shard run folders of one run into the run folder one process would have written:
+    /// checks they share one config and vln version and cover every episode exactly once.
+    Merge(MergeArgs),
     /// Score trajectories recorded elsewhere (VLN-CE prediction format or vln JSON lines).
     Metrics(MetricsArgs),
     /// Compare a run's summary with a committed baseline; exits 1 when a metric moved.
@@ -255,8 +258,22 @@ pub struct EvalArgs {
     /// Continue the run in this directory, skipping finished episodes.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Run only shard i of n (1 <= i <= n) of the episodes, chosen by a stable hash of dataset,
+    /// split and episode id; `vln merge` joins the n run folders (docs/cluster.md).
+    #[arg(long, value_name = "I/N", value_parser = vln::results::Shard::parse)]
+    pub shard: Option<vln::results::Shard>,
     #[command(flatten)]
     pub run: RunOverrides,
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The shard run folders of one run (`vln eval --shard i/n`), all n of them.
+    #[arg(required = true, value_name = "RUN_DIR")]
+    pub runs: Vec<PathBuf>,
+    /// Where the merged run folder goes (default: the config's output directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// What a command that runs episodes may override of its config.

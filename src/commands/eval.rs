@@ -8,14 +8,15 @@ use vln::run::EvalConfig;
 pub fn eval(args: EvalArgs) -> anyhow::Result<ExitStatus> {
     super::check_run_overrides(args.run.threads, args.run.limit)?;
     let cfg = EvalConfig::load(&args.config)?;
-    let opts = RunOptions { resume: args.resume, threads: args.run.threads, out: args.run.out, limit: args.run.limit };
+    let opts = RunOptions { resume: args.resume, threads: args.run.threads, out: args.run.out, limit: args.run.limit, shard: args.shard };
     let outcome = run_eval(&cfg, &opts, &Progress::new(args.run.quiet))?;
     let s = &outcome.summary;
     if cfg.output.print_table {
         outln!("{}", run_table(s).markdown());
     }
+    let shard = args.shard.map(|s| format!(" of shard {s}")).unwrap_or_default();
     outln!(
-        "{} episodes in {:.1} s ({:.1} episodes/s, {} threads); results in {}",
+        "{} episodes{shard} in {:.1} s ({:.1} episodes/s, {} threads); results in {}",
         s.episodes_run,
         s.wall_seconds,
         s.episodes_per_second,

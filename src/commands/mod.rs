@@ -33,6 +33,7 @@ mod eval;
 mod export;
 mod fidelity;
 mod landmarks;
+mod merge;
 mod metrics;
 mod models;
 mod progress;
@@ -103,6 +104,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Episodes(cmd) => episodes::episodes(cmd),
         Command::Bench(cmd) => bench::bench(cmd),
         Command::Eval(args) => eval::eval(args),
+        Command::Merge(args) => merge::merge(args),
         Command::Metrics(args) => metrics::metrics(args),
         Command::Regress(args) => regress::regress(args),
         Command::Compare(args) => compare::compare(args),

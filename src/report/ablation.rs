@@ -197,6 +197,8 @@ mod tests {
             episodes_per_second: 1.0,
             agent_stats: serde_json::Value::Null,
             vln_version: "0".into(),
+            shard: None,
+            merged_from: vec![],
         }
     }
 

@@ -9,10 +9,12 @@
 
 pub mod comparison;
 pub mod io;
+pub mod shard;
 pub mod summarize;
 pub mod version;
 
 pub use io::{ResultsError, RecordWriter};
+pub use shard::Shard;
 pub use summarize::summarize;
 pub use version::FormatVersion;
 
@@ -134,6 +136,10 @@ pub struct RunManifest {
     pub identity: RunIdentity,
     /// [`RunIdentity::hash`] of `identity`.
     pub config_hash: String,
+    /// The shard this folder holds (`vln eval --shard`); absent for a whole run. Not part of the
+    /// identity: every shard's records carry the whole run's hash, so `vln merge` can join them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
 }
 
 /// One finished episode: a line of `episodes.jsonl`.
@@ -245,6 +251,12 @@ pub struct RunSummary {
     #[serde(default)]
     pub agent_stats: serde_json::Value,
     pub vln_version: String,
+    /// Set when this summary covers one shard of the run only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
+    /// For a run joined by `vln merge`: the shard folders it was made from.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub merged_from: Vec<String>,
 }
 
 /// A committed baseline for `vln regress`: a run's summary and each episode's success.

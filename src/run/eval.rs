@@ -14,7 +14,7 @@ use crate::format::validate::{capture_for, default_scenes_dir};
 use crate::format::FormatError;
 use crate::metrics::{score_episode, MetricsError};
 use crate::nav::geodesic::DistanceField;
-use crate::results::{self, EpisodeKey, EpisodeRecord, FormatVersion, InputFile, ResultsError, RunIdentity, RunManifest, RunSummary, EPISODES_FILE, SUMMARY_FILE};
+use crate::results::{self, EpisodeKey, EpisodeRecord, FormatVersion, InputFile, ResultsError, RunIdentity, RunManifest, RunSummary, Shard, EPISODES_FILE, SUMMARY_FILE};
 use crate::synth::exact::SynthPoseRenderer;
 use crate::synth::plan::derive_seed;
 use rayon::prelude::*;
@@ -70,6 +70,8 @@ pub struct RunOptions {
     pub threads: Option<usize>,
     pub out: Option<PathBuf>,
     pub limit: Option<usize>,
+    /// Run only this shard of the episodes (`--shard i/n`).
+    pub shard: Option<Shard>,
 }
 
 pub struct RunOutcome {
@@ -79,17 +81,19 @@ pub struct RunOutcome {
 }
 
 /// An episode to run, with what identifies it.
-struct Job<'a> {
-    order: usize,
-    dataset: &'a str,
-    split: &'a str,
-    file: &'a std::path::Path,
-    episode: &'a Episode,
+pub struct Job<'a> {
+    /// Position in the config's order (the order of the results).
+    pub order: usize,
+    pub dataset: &'a str,
+    pub split: &'a str,
+    pub file: &'a std::path::Path,
+    pub episode: &'a Episode,
+    profile: &'a crate::profile::SensorProfile,
     action_space: crate::env::ActionSpace,
 }
 
 impl Job<'_> {
-    fn key(&self) -> EpisodeKey {
+    pub fn key(&self) -> EpisodeKey {
         (self.dataset.to_string(), self.split.to_string(), self.episode.episode_id.clone())
     }
 }
@@ -162,8 +166,9 @@ struct Plan<'a> {
     exact: BTreeMap<(String, String), SynthPoseRenderer>,
 }
 
-/// Choose the episodes of every file, open and check their captures.
-fn plan<'a>(cfg: &EvalConfig, sets: &'a [(PathBuf, EpisodeSet, String)]) -> Result<Plan<'a>, EvalError> {
+/// The episodes a config runs, in config order, before sharding: the files' episodes filtered
+/// by `[episodes] ids` and `limit`. `vln merge` uses it to check that shards cover the run.
+pub fn select_episodes<'a>(cfg: &EvalConfig, sets: &'a [(PathBuf, EpisodeSet, String)]) -> Result<Vec<Job<'a>>, EvalError> {
     let mut splits: BTreeMap<(&str, &str), &PathBuf> = BTreeMap::new();
     for (file, set, _) in sets {
         if let Some(other) = splits.insert((&set.info.dataset, &set.info.split), file) {
@@ -178,24 +183,39 @@ fn plan<'a>(cfg: &EvalConfig, sets: &'a [(PathBuf, EpisodeSet, String)]) -> Resu
             return Err(EvalError::Episodes { path: cfg.episodes.files[0].clone(), reason: format!("[episodes] ids names `{id}`, which none of the files holds") });
         }
     }
-    let mut captures: BTreeMap<(String, String), SceneCapture> = BTreeMap::new();
     let mut jobs = Vec::new();
     for (file, set, _) in sets {
-        let scenes_dir = cfg.episodes.scenes.clone().unwrap_or_else(|| default_scenes_dir(file));
         let limit = cfg.episodes.limit.unwrap_or(usize::MAX);
         let chosen = set.episodes.iter().filter(|e| cfg.episodes.ids.is_empty() || cfg.episodes.ids.contains(&e.episode_id)).take(limit);
         for ep in chosen {
-            let key = (set.info.dataset.clone(), ep.scene_id.clone());
-            if let std::collections::btree_map::Entry::Vacant(slot) = captures.entry(key.clone()) {
-                let path = capture_for(&scenes_dir, &ep.scene_id, &set.info.profile.name);
-                if !path.exists() {
-                    return Err(FormatError::bad(file, format!("episode {}", ep.episode_id), format!("scene capture {} not found (run `bash scripts/setup.sh` to regenerate the bundled captures)", path.display())).into());
-                }
-                slot.insert(SceneCapture::open(&path)?);
-            }
-            captures[&key].check_serves(file, &ep.episode_id, &ep.scene_id, &set.info.profile)?;
-            jobs.push(Job { order: jobs.len(), dataset: &set.info.dataset, split: &set.info.split, file, episode: ep, action_space: set.info.action_space });
+            jobs.push(Job { order: jobs.len(), dataset: &set.info.dataset, split: &set.info.split, file, episode: ep, profile: &set.info.profile, action_space: set.info.action_space });
         }
+    }
+    Ok(jobs)
+}
+
+/// Choose the episodes (of the shard), open and check their captures.
+fn plan<'a>(cfg: &EvalConfig, sets: &'a [(PathBuf, EpisodeSet, String)], shard: Option<Shard>) -> Result<Plan<'a>, EvalError> {
+    let mut captures: BTreeMap<(String, String), SceneCapture> = BTreeMap::new();
+    let mut jobs = select_episodes(cfg, sets)?;
+    // Every capture of the whole run is opened, also by a shard: the run's identity names them
+    // all, so that every shard's records carry the one hash `vln merge` joins on.
+    for job in &jobs {
+        let (file, ep) = (job.file, job.episode);
+        let scenes_dir = cfg.episodes.scenes.clone().unwrap_or_else(|| default_scenes_dir(file));
+        let key = (job.dataset.to_string(), ep.scene_id.clone());
+        let profile = job.profile;
+        if let std::collections::btree_map::Entry::Vacant(slot) = captures.entry(key.clone()) {
+            let path = capture_for(&scenes_dir, &ep.scene_id, &profile.name);
+            if !path.exists() {
+                return Err(FormatError::bad(file, format!("episode {}", ep.episode_id), format!("scene capture {} not found (run `bash scripts/setup.sh` to regenerate the bundled captures)", path.display())).into());
+            }
+            slot.insert(SceneCapture::open(&path)?);
+        }
+        captures[&key].check_serves(file, &ep.episode_id, &ep.scene_id, profile)?;
+    }
+    if let Some(shard) = shard {
+        jobs.retain(|j| shard.contains(j.dataset, j.split, &j.episode.episode_id));
     }
     let mut exact = BTreeMap::new();
     if cfg.episodes.observations == Observations::Exact {
@@ -226,6 +246,33 @@ fn identity(cfg: &EvalConfig, sets: &[(PathBuf, EpisodeSet, String)], plan: &Pla
     }
 }
 
+/// The summary of a run's `records` (in config order). The caller sets the timing fields
+/// (`threads`, `episodes_run`, `wall_seconds`, `episodes_per_second`), which say how this
+/// process ran, not what the run found.
+pub fn run_summary(cfg: &EvalConfig, manifest: &RunManifest, sets: &[(PathBuf, EpisodeSet, String)], records: &[EpisodeRecord], agent: &str, agent_stats: serde_json::Value) -> RunSummary {
+    RunSummary {
+        format_version: FormatVersion::CURRENT,
+        config_hash: manifest.config_hash.clone(),
+        name: cfg.name.clone(),
+        agent: agent.to_string(),
+        convention: cfg.metrics.convention.clone(),
+        seed: cfg.seed,
+        threads: manifest.threads,
+        episodes_files: cfg.episodes.files.iter().map(|p| p.display().to_string()).collect(),
+        data_sources: sets.iter().map(|(_, s, _)| s.info.source.clone()).collect(),
+        models: manifest.identity.models.clone(),
+        rows: results::summarize(records, cfg.seed, cfg.metrics.bootstrap_resamples),
+        episodes_run: records.len(),
+        episodes_total: records.len(),
+        wall_seconds: 0.0,
+        episodes_per_second: 0.0,
+        agent_stats,
+        vln_version: env!("CARGO_PKG_VERSION").into(),
+        shard: manifest.shard,
+        merged_from: Vec::new(),
+    }
+}
+
 /// Run `config` (after the options' overrides) and write its run folder.
 pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter) -> Result<RunOutcome, EvalError> {
     let started = Instant::now();
@@ -240,7 +287,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
         let (set, sha256) = EpisodeSet::read_with_digest(file)?;
         sets.push((file.clone(), set, sha256));
     }
-    let plan = plan(&cfg, &sets)?;
+    let plan = plan(&cfg, &sets, opts.shard)?;
     let identity = identity(&cfg, &sets, &plan, &ctx);
     let manifest = RunManifest {
         format_version: FormatVersion::CURRENT,
@@ -250,6 +297,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
         threads,
         config_hash: identity.hash(),
         identity,
+        shard: opts.shard,
     };
     let folder = match &opts.resume {
         Some(dir) => RunFolder::resume(dir, manifest)?,
@@ -288,25 +336,11 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     let mut records: Vec<EpisodeRecord> = results::io::read_records_checked(&results_path, Some(&hash))?.into_iter().filter(|r| order.contains_key(&r.key())).collect();
     records.sort_by_key(|r| order[&r.key()]);
     let wall = started.elapsed().as_secs_f64();
-    let summary = RunSummary {
-        format_version: FormatVersion::CURRENT,
-        config_hash: hash.clone(),
-        name: cfg.name.clone(),
-        agent: factory.name().to_string(),
-        convention: cfg.metrics.convention.clone(),
-        seed: cfg.seed,
-        threads,
-        episodes_files: cfg.episodes.files.iter().map(|p| p.display().to_string()).collect(),
-        data_sources: sets.iter().map(|(_, s, _)| s.info.source.clone()).collect(),
-        models: folder.manifest.identity.models.clone(),
-        rows: results::summarize(&records, cfg.seed, cfg.metrics.bootstrap_resamples),
-        episodes_run: todo.len(),
-        episodes_total: records.len(),
-        wall_seconds: wall,
-        episodes_per_second: todo.len() as f64 / wall.max(1e-9),
-        agent_stats: factory.stats(),
-        vln_version: env!("CARGO_PKG_VERSION").into(),
-    };
+    let mut summary = run_summary(&cfg, &folder.manifest, &sets, &records, factory.name(), factory.stats());
+    summary.threads = threads;
+    summary.episodes_run = todo.len();
+    summary.wall_seconds = wall;
+    summary.episodes_per_second = todo.len() as f64 / wall.max(1e-9);
     results::io::write_json(&dir.join(SUMMARY_FILE), &summary)?;
     crate::report::write_run_tables(&dir, &summary)?;
     Ok(RunOutcome { dir, summary, records })

@@ -87,8 +87,13 @@ impl RunFolder {
         }
         let lock = lock(dir)?;
         let old = results::io::load_manifest(dir).map_err(|source| FolderError::NotARun { dir: dir.to_path_buf(), source })?;
-        if old.config_hash != manifest.config_hash || old.identity != manifest.identity {
+        let shard_name = |s: Option<crate::results::Shard>| s.map_or("the whole run".to_string(), |s| format!("shard {s}"));
+        if old.config_hash != manifest.config_hash || old.identity != manifest.identity || old.shard != manifest.shard {
             let mut differences = old.identity.differences(&manifest.identity);
+            if old.shard != manifest.shard {
+                // a shard resumed as another would record episodes that belong to a third folder
+                differences.push(format!("shard: {} (run folder) vs {} (this invocation)", shard_name(old.shard), shard_name(manifest.shard)));
+            }
             if differences.is_empty() {
                 differences.push(format!("config_hash: {} (run folder) vs {} (this invocation)", old.config_hash, manifest.config_hash));
             }
@@ -115,7 +120,7 @@ mod tests {
             models: vec![],
             vln_version: "0".into(),
         };
-        RunManifest { format_version: FormatVersion::CURRENT, name: "t".into(), created: "now".into(), config: serde_json::json!({}), threads: 1, config_hash: identity.hash(), identity }
+        RunManifest { format_version: FormatVersion::CURRENT, name: "t".into(), created: "now".into(), config: serde_json::json!({}), threads: 1, config_hash: identity.hash(), identity, shard: None }
     }
 
     #[test]

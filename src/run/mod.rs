@@ -7,6 +7,7 @@ pub mod eval;
 pub mod export_foxglove;
 pub mod fidelity;
 pub mod folder;
+pub mod merge;
 pub mod progress;
 pub mod regress;
 pub mod rescore;

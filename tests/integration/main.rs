@@ -15,6 +15,7 @@ mod ovlmap;
 mod pipelines;
 mod report;
 mod robovln;
+mod shards;
 mod smart;
 mod tables;
 mod torch_export;

@@ -69,7 +69,7 @@ fn resume_refuses_another_run_and_names_the_difference() {
     let out = vln_ok(&["eval", "--config", random.to_str().unwrap(), "-q", "--threads", "1", "--resume", dir.to_str().unwrap()]);
     assert!(out.contains("0 episodes in"), "{out}");
     let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
-    assert_eq!(manifest["format_version"], "1.1");
+    assert_eq!(manifest["format_version"], "1.2");
     assert!(manifest["config"]["runtime"]["threads"].is_u64());
 }
 
@@ -401,11 +401,11 @@ fn results_carry_their_format_and_another_major_is_refused() {
     assert!(recs.iter().all(|r| r.config_hash == manifest.config_hash));
     let path = dir.join("summary.json");
     let text = std::fs::read_to_string(&path).unwrap();
-    assert!(text.contains("\"format_version\": \"1.1\""), "{text}");
+    assert!(text.contains("\"format_version\": \"1.2\""), "{text}");
     // A file of an earlier minor (1.0, before velocity_commands) still reads.
-    std::fs::write(&path, text.replace("\"format_version\": \"1.1\"", "\"format_version\": \"1.0\"")).unwrap();
+    std::fs::write(&path, text.replace("\"format_version\": \"1.2\"", "\"format_version\": \"1.0\"")).unwrap();
     vln_ok(&["table", "--run", dir.to_str().unwrap(), "--paper", "fild-nav"]);
-    std::fs::write(&path, text.replace("\"format_version\": \"1.1\"", "\"format_version\": \"2.0\"")).unwrap();
+    std::fs::write(&path, text.replace("\"format_version\": \"1.2\"", "\"format_version\": \"2.0\"")).unwrap();
     let err = vln_fails(&["table", "--run", dir.to_str().unwrap(), "--paper", "fild-nav"], BAD_INPUT);
     assert!(err.contains("results format 2.0") && err.contains("summary.json"), "{err}");
 }
