@@ -108,6 +108,12 @@ if [[ -z $vln ]]; then
 fi
 [[ -f $vln && -x $vln ]] || die "--vln '$vln' is not an executable file"
 vln=$(realpath "$vln")
+# An old vln fails every task only once they run; say so now.
+if help=$("$vln" eval --help 2>&1); then
+    grep -q -- '--shard' <<<"$help" || die "$vln has no 'eval --shard' (too old a vln? rebuild it)"
+else
+    echo "$prog: warning: '$vln eval --help' does not run here; the compute nodes must be able to run it" >&2
+fi
 if [[ $dry_run -eq 0 ]]; then
     command -v sbatch >/dev/null 2>&1 || die "sbatch not found: run this on a Slurm submit (login) node"
 fi
@@ -181,7 +187,13 @@ echo "+ $VLN ${args[*]}"
 rm -f "$dir/run_dir"
 "$VLN" "${args[@]}" | tee "$dir/eval.out" || {
     rc=${PIPESTATUS[0]}
-    echo "shard.sh: vln eval of shard $i/$SHARDS exited $rc; its finished episodes are kept, and resubmitting the shard continues it" >&2
+    case $rc in
+        2) why="a usage error, nothing ran" ;;
+        3) why="bad input (config, episodes, captures or models), nothing ran" ;;
+        4) why="the run failed after it started; its finished episodes are kept and resubmitting the shard continues it" ;;
+        *) why="resubmitting the shard continues its run folder" ;;
+    esac
+    echo "shard.sh: vln eval of shard $i/$SHARDS exited $rc: $why" >&2
     exit "$rc"
 }
 last=$(tail -n 1 "$dir/eval.out")

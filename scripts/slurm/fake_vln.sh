@@ -9,6 +9,11 @@ set -euo pipefail
 log=$(dirname "$(realpath "$0")")/calls.log
 stamp() { date +%s.%N; }
 note() { printf '%s %s job=%s task=%s %s\n' "$(stamp)" "$1" "${SLURM_JOB_ID:--}" "${SLURM_ARRAY_TASK_ID:--}" "$2" >>"$log"; }
+# `vln eval --help` (eval_array.sh looks for --shard in it) is answered without a log line.
+if [[ ${2:-} == --help ]]; then
+    echo "Usage: vln $1 [OPTIONS] (fake: eval --config C --shard I/N [--out D] [--resume D] [--threads T] [--quiet]; merge [--out D] RUN...)"
+    exit 0
+fi
 all="$*"
 note start "$all"
 trap 'note "end rc=$?" "$all"' EXIT

@@ -131,6 +131,8 @@ expect_usage "no --config" --shards 2 --out "$work/bad" --vln "$vln"
 expect_usage "missing config" --config nope.toml --shards 2 --out "$work/bad" --vln "$vln"
 expect_usage "--only 4 of 3" --config configs/ci_oracle.toml --shards 3 --out "$work/ok" --vln "$vln" --only 4
 expect_usage "another N into a used --out" --config configs/ci_oracle.toml --shards 4 --out "$work/ok" --vln "$work/bin-ok/vln"
+mkdir -p "$work/bin-old"; printf '#!/bin/sh\necho "Usage: vln eval [OPTIONS] --config <CONFIG>"\n' >"$work/bin-old/vln"; chmod +x "$work/bin-old/vln"
+expect_usage "a vln without eval --shard" --config configs/ci_oracle.toml --shards 2 --out "$work/bad" --vln "$work/bin-old/vln"
 check "nothing was submitted" [ "$(squeue -h | wc -l; scontrol -o show job 2>/dev/null | wc -l)" = "$before" ]
 
 if [[ -n $real ]]; then
