@@ -157,7 +157,7 @@ a, b = (json.load(open(p)) for p in sys.argv[1:3])
 print(f"    unsharded: {a['episodes_run']} episodes, {len(a['rows'])} rows; merged: {b['episodes_run']} episodes, {len(b['rows'])} rows")
 for ra, rb in zip(a["rows"], b["rows"]):
     s = ra["summary"]
-    print(f"    {ra['dataset']}/{ra['split']}: n={s['episodes']} SR={s['sr']:.3f} SPL={s['spl']:.4f} nDTW={s['ndtw']:.4f}  merged equal: {ra == rb}")
+    print(f"    {ra['dataset']}/{ra['split']}/{ra['language'] or 'all'}: n={s['episodes']} SR={s['sr']:.3f} SPL={s['spl']:.4f} nDTW={s['ndtw']:.4f}  merged equal: {ra == rb}")
 sys.exit(0 if a["rows"] == b["rows"] else 1)
 EOF
     fi
