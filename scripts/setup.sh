@@ -9,6 +9,7 @@
 #   VLN_REFERENCE_MODELS=1 bash scripts/setup.sh   # also the full-size models (~2 GB, benchmarks)
 #   bash scripts/setup.sh --torch              # also .venv-torch (checkpoint export and its test)
 #   bash scripts/setup.sh --browser            # also Debian's chromium (the `vln report` browser test)
+#   bash scripts/setup.sh --slurm              # also Debian's slurm-wlm (scripts/slurm/test_array.sh)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -70,4 +71,17 @@ if [[ " $* " == *" --browser "* ]]; then
     DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq chromium >/dev/null
   fi
   chromium --version 2>/dev/null | head -1
+fi
+
+# Opt-in: Debian's slurm-wlm (slurmctld, slurmd, munge) for scripts/slurm/test_array.sh, which
+# starts a one-node cluster here and submits the job array through it. Needs root (or sudo).
+if [[ " $* " == *" --slurm "* ]]; then
+  step "slurm-wlm (one-node cluster test)"
+  if ! command -v slurmctld >/dev/null 2>&1 || ! command -v munged >/dev/null 2>&1; then
+    sudo_=""
+    [ "$(id -u)" = 0 ] || sudo_="sudo -n"
+    $sudo_ apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq slurm-wlm >/dev/null
+  fi
+  sbatch --version
 fi

@@ -6,8 +6,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# .venv-torch too (tests/integration/torch_export.rs) and chromium (tests/integration/report.rs)
-bash scripts/setup.sh --torch --browser
+# .venv-torch too (tests/integration/torch_export.rs), chromium (tests/integration/report.rs)
+# and slurm-wlm (scripts/slurm/test_array.sh)
+bash scripts/setup.sh --torch --browser --slurm
 
 printf '\n== cargo test\n'
 cargo test --release
@@ -17,6 +18,9 @@ printf '\n== training code (scripts/vlntrain) on fake shards, and the smoke chai
 
 printf '\n== independent reader over the bundled data\n'
 .venv/bin/python scripts/check_format.py episodes
+
+printf '\n== the Slurm job array on a one-node cluster (fake vln, then the real one in 2 shards)\n'
+bash scripts/slurm/test_array.sh --real ./target/release/vln
 
 printf '\n== regression check on the CI subset\n'
 for agent in oracle random; do
