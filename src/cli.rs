@@ -54,6 +54,9 @@ pub enum Command {
     /// SMART's landmark extractor: its Extraction Success Rate against the annotations.
     #[command(subcommand)]
     Landmarks(LandmarksCommand),
+    /// The persistent feature store (`[runtime] feature_store`): what it holds, and pruning it.
+    #[command(subcommand)]
+    Cache(CacheCommand),
     /// List the registered agents and their options.
     Agents {
         /// Only this agent.
@@ -167,6 +170,42 @@ pub enum LandmarksCommand {
     Esr(LandmarksEsrArgs),
 }
 
+#[derive(Debug, Subcommand)]
+pub enum CacheCommand {
+    /// Per namespace (capture x encoder x view pipeline): entries, lattice nodes, bytes, age.
+    Info(CacheInfoArgs),
+    /// Remove namespaces (by age, id, or all), temporaries of killed writers and, with
+    /// --verify, every entry that fails its checksum.
+    Prune(CachePruneArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CacheInfoArgs {
+    /// The store folder.
+    pub store: PathBuf,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct CachePruneArgs {
+    /// The store folder.
+    pub store: PathBuf,
+    /// Remove namespaces whose newest entry is older than this many days.
+    #[arg(long, value_name = "DAYS")]
+    pub older_than: Option<f64>,
+    /// Remove this namespace (an id or a unique prefix, as `vln cache info` prints; repeatable).
+    #[arg(long)]
+    pub namespace: Vec<String>,
+    /// Remove every namespace.
+    #[arg(long)]
+    pub all: bool,
+    /// Also read every kept entry and delete those that fail their checksum.
+    #[arg(long)]
+    pub verify: bool,
+}
+
 #[derive(Debug, Args)]
 pub struct LandmarksEsrArgs {
     /// An episodes file (repeat for several).
@@ -262,6 +301,10 @@ pub struct EvalArgs {
     /// split and episode id; `vln merge` joins the n run folders (docs/cluster.md).
     #[arg(long, value_name = "I/N", value_parser = vln::results::Shard::parse)]
     pub shard: Option<vln::results::Shard>,
+    /// Keep the frozen view encoders' features in this folder across runs (overrides
+    /// `[runtime] feature_store`; docs/feature-store.md).
+    #[arg(long, value_name = "DIR")]
+    pub feature_store: Option<PathBuf>,
     #[command(flatten)]
     pub run: RunOverrides,
 }

@@ -80,11 +80,13 @@ pub struct BuildContext {
     pub ort_library: Option<std::path::PathBuf>,
     /// Every model the factory loads is logged here, for the run's record.
     pub models: ModelLog,
+    /// `runtime.feature_store`: frozen encoders' features of lattice views kept across runs.
+    pub feature_store: Option<std::sync::Arc<crate::models::FeatureStore>>,
 }
 
 impl BuildContext {
     pub fn new(threads: usize, seed: u64) -> Self {
-        BuildContext { threads, workers: threads, seed, ort_library: None, models: ModelLog::default() }
+        BuildContext { threads, workers: threads, seed, ort_library: None, models: ModelLog::default(), feature_store: None }
     }
 }
 
@@ -94,12 +96,13 @@ impl BuildContext {
 pub struct ModelLog(std::sync::Arc<std::sync::Mutex<Vec<crate::results::ModelInfo>>>);
 
 impl ModelLog {
-    pub fn record(&self, model: &crate::models::Model) {
+    /// Log `model`; its file's SHA-256 (empty when the file cannot be read again).
+    pub fn record(&self, model: &crate::models::Model) -> String {
         use sha2::Digest;
         let sha256 = std::fs::read(&model.path).map(|b| crate::results::hex(&sha2::Sha256::digest(&b))).unwrap_or_default();
         let info = crate::results::ModelInfo {
             path: model.path.display().to_string(),
-            sha256,
+            sha256: sha256.clone(),
             contract: model.contract.name.to_string(),
             size: model.meta("vln.size").unwrap_or("").to_string(),
             variant: model.meta("vln.variant").unwrap_or("").to_string(),
@@ -108,6 +111,7 @@ impl ModelLog {
         if !v.iter().any(|m| m.path == info.path) {
             v.push(info);
         }
+        sha256
     }
 
     /// The logged models, sorted by path.

@@ -8,9 +8,17 @@ use vln::run::EvalConfig;
 pub fn eval(args: EvalArgs) -> anyhow::Result<ExitStatus> {
     super::check_run_overrides(args.run.threads, args.run.limit)?;
     let cfg = EvalConfig::load(&args.config)?;
-    let opts = RunOptions { resume: args.resume, threads: args.run.threads, out: args.run.out, limit: args.run.limit, shard: args.shard };
+    let opts = RunOptions { resume: args.resume, threads: args.run.threads, out: args.run.out, limit: args.run.limit, shard: args.shard, feature_store: args.feature_store };
     let outcome = run_eval(&cfg, &opts, &Progress::new(args.run.quiet))?;
     let s = &outcome.summary;
+    // a corrupt store entry was recomputed, not used; say so where a person will see it
+    let store = &s.agent_stats["feature_cache"]["store"];
+    if let Some(n) = store["corrupt"].as_u64().filter(|&n| n > 0) {
+        errln!("warning: the feature store had {n} corrupt entries; they were deleted and recomputed:");
+        for p in store["problems"].as_array().into_iter().flatten().filter_map(|p| p.as_str()) {
+            errln!("  {p}");
+        }
+    }
     if cfg.output.print_table {
         outln!("{}", run_table(s).markdown());
     }

@@ -27,6 +27,7 @@ macro_rules! errln {
 
 mod ablate;
 mod bench;
+mod cache;
 mod compare;
 mod episodes;
 mod eval;
@@ -118,6 +119,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Schemas(args) => schemas(args),
         Command::TrainData(cmd) => train_data::train_data(cmd),
         Command::Landmarks(cmd) => landmarks::landmarks(cmd),
+        Command::Cache(cmd) => cache::cache(cmd),
         Command::Agents { name } => agents(name.as_deref()),
     }
 }

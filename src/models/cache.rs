@@ -2,6 +2,9 @@
 //! each (scene, node, heading bucket, encoder) is encoded at most once per run, shared across
 //! episodes and threads.
 //!
+//! With a [`FeatureStore`] (`[runtime] feature_store`), a key the run has not seen is looked up
+//! on disk before it is encoded, and what is encoded is written there for later runs.
+//!
 //! Sharded `Mutex<HashMap>` of slots. The first thread to miss a key owns its slot and encodes
 //! it (all of one call's misses in one batched model call); a thread that finds a pending slot
 //! waits for it, after encoding its own misses, so two threads can never wait on each other.
@@ -14,6 +17,7 @@ use std::sync::{Arc, Condvar, Mutex};
 
 use super::error::{ModelError, Result};
 use super::model::Model;
+use super::store::{FeatureStore, Namespace};
 use super::tensor::Tensor;
 
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -83,6 +87,7 @@ impl CacheStats {
 
 pub struct FeatureCache {
     enabled: bool,
+    store: Option<Arc<FeatureStore>>,
     shards: Vec<Mutex<HashMap<FeatureKey, Arc<Slot>>>>,
     hits: AtomicU64,
     misses: AtomicU64,
@@ -100,14 +105,43 @@ impl FeatureCache {
     pub fn new(enabled: bool) -> FeatureCache {
         FeatureCache {
             enabled,
+            store: None,
             shards: (0..32).map(|_| Mutex::new(HashMap::new())).collect(),
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
         }
     }
 
+    /// Back the cache with a persistent store (ignored when the cache is disabled: that is the
+    /// reference which encodes everything).
+    pub fn with_store(mut self, store: Option<Arc<FeatureStore>>) -> Self {
+        self.store = store;
+        self
+    }
+
     pub fn enabled(&self) -> bool {
         self.enabled
+    }
+
+    pub fn store(&self) -> Option<&FeatureStore> {
+        self.store.as_deref()
+    }
+
+    /// The counters as agents report them in `agent_stats.feature_cache`.
+    pub fn stats_json(&self) -> serde_json::Value {
+        let c = self.stats();
+        let mut v = serde_json::json!({
+            "enabled": self.enabled, "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate(),
+        });
+        if let Some(s) = &self.store {
+            let st = s.stats();
+            v["store"] = serde_json::json!({
+                "root": s.root().display().to_string(),
+                "hits": st.hits, "misses": st.misses, "hit_rate": st.hit_rate(), "writes": st.writes,
+                "bytes_written": st.bytes_written, "corrupt": st.corrupt, "problems": s.problems(),
+            });
+        }
+        v
     }
 
     fn shard(&self, k: &FeatureKey) -> &Mutex<HashMap<FeatureKey, Arc<Slot>>> {
@@ -130,6 +164,16 @@ impl FeatureCache {
     /// Features for `keys`, in order. `compute` gets the keys that must be encoded (each once,
     /// in first-seen order) and returns one feature per key, in the same order.
     pub fn get_or_compute<F>(&self, keys: &[FeatureKey], compute: F) -> Result<Vec<Feature>>
+    where
+        F: FnOnce(&[FeatureKey]) -> Result<Vec<Tensor>>,
+    {
+        self.get_or_compute_stored(keys, None, compute)
+    }
+
+    /// As [`get_or_compute`](Self::get_or_compute); with a store and a namespace (the keys'
+    /// capture, encoder and view pipeline: lattice views only), misses are read from the store
+    /// first and what is encoded is written to it.
+    pub fn get_or_compute_stored<F>(&self, keys: &[FeatureKey], ns: Option<&Namespace>, compute: F) -> Result<Vec<Feature>>
     where
         F: FnOnce(&[FeatureKey]) -> Result<Vec<Tensor>>,
     {
@@ -166,12 +210,26 @@ impl FeatureCache {
         }
         self.misses.fetch_add(owned.len() as u64, Ordering::Relaxed);
         self.hits.fetch_add((keys.len() - owned.len()) as u64, Ordering::Relaxed);
-        // 2. encode what this call owns, before waiting on anyone else
+        // 2. read what the store has of what this call owns
+        let store = self.store.as_deref().zip(ns);
+        if let Some((store, ns)) = store {
+            owned.retain(|(k, slot)| match store.get(ns, k.node, k.heading) {
+                Some(f) => {
+                    slot.set(State::Ready(Arc::new(f)));
+                    false
+                }
+                None => true,
+            });
+        }
+        // 3. encode the rest, before waiting on anyone else
         if !owned.is_empty() {
             let miss_keys: Vec<FeatureKey> = owned.iter().map(|(k, _)| k.clone()).collect();
             match compute(&miss_keys).and_then(|v| check_count(v, miss_keys.len())) {
                 Ok(feats) => {
-                    for ((_, slot), f) in owned.iter().zip(feats) {
+                    for ((k, slot), f) in owned.iter().zip(feats) {
+                        if let Some((store, ns)) = store {
+                            store.put(ns, k.node, k.heading, &f);
+                        }
                         slot.set(State::Ready(Arc::new(f)));
                     }
                 }
@@ -185,7 +243,7 @@ impl FeatureCache {
                 }
             }
         }
-        // 3. collect (waiting for slots other threads are encoding)
+        // 4. collect (waiting for slots other threads are encoding)
         slots
             .iter()
             .zip(keys)

@@ -12,6 +12,7 @@ pub mod error;
 pub mod model;
 pub mod preprocess;
 pub mod runtime;
+pub mod store;
 pub mod tensor;
 pub mod tokenize;
 
@@ -21,5 +22,6 @@ pub use contract::{Contract, DType, Dim, TensorSpec};
 pub use error::{ModelError, Result};
 pub use model::Model;
 pub use runtime::{locate_library, Device, Runtime, RuntimeOptions};
+pub use store::{FeatureStore, Namespace, NamespaceInfo, StoreStats};
 pub use tensor::{Tensor, TensorData};
 pub use tokenize::{TextStyle, TextTokenizer};

@@ -283,7 +283,7 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
     let dir = create_unique(&opts.out.clone().unwrap_or_else(|| ablation.output.dir.clone()), &format!("{}-{}", ablation.name, utc_stamp()))?;
     let config_text = toml::to_string(ablation).map_err(|e| AblateError::Invalid { path: source.to_path_buf(), reason: e.to_string() })?;
     results::io::write_atomic(&dir.join("ablation.toml"), config_text.as_bytes())?;
-    let run_opts = RunOptions { resume: None, threads: opts.threads, out: Some(dir.join("runs")), limit: opts.limit, shard: None };
+    let run_opts = RunOptions { resume: None, threads: opts.threads, out: Some(dir.join("runs")), limit: opts.limit, shard: None, feature_store: None };
     let mut variants = Vec::new();
     for (v, (cfg, table, overrides)) in prepared {
         let outcome = run_eval(&cfg, &run_opts, reporter).map_err(|source| AblateError::Run { variant: v.name.clone(), source: Box::new(source) })?;

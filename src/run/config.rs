@@ -149,6 +149,10 @@ pub struct RuntimeConfig {
     /// "cpu" (the default). "cuda" is not available yet (see docs/models.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub device: Option<String>,
+    /// A feature store folder: the frozen view encoders' features, kept across runs, configs,
+    /// checkpoints and shards (docs/feature-store.md). Results are the same with or without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature_store: Option<PathBuf>,
 }
 
 fn default_convention() -> String {

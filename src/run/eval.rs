@@ -13,6 +13,7 @@ use crate::format::episodes::{Episode, EpisodeSet};
 use crate::format::validate::{capture_for, default_scenes_dir};
 use crate::format::FormatError;
 use crate::metrics::{score_episode, MetricsError};
+use crate::models::FeatureStore;
 use crate::nav::geodesic::DistanceField;
 use crate::results::{self, EpisodeKey, EpisodeRecord, FormatVersion, InputFile, ResultsError, RunIdentity, RunManifest, RunSummary, Shard, EPISODES_FILE, SUMMARY_FILE};
 use crate::synth::exact::SynthPoseRenderer;
@@ -55,6 +56,8 @@ pub enum EvalError {
     Exact(#[from] crate::synth::exact::ExactError),
     #[error(transparent)]
     SynthPlan(#[from] crate::synth::plan::PlanError),
+    #[error(transparent)]
+    Store(#[from] crate::models::store::StoreError),
 }
 
 impl EvalError {
@@ -72,6 +75,8 @@ pub struct RunOptions {
     pub limit: Option<usize>,
     /// Run only this shard of the episodes (`--shard i/n`).
     pub shard: Option<Shard>,
+    /// Override `[runtime] feature_store`.
+    pub feature_store: Option<PathBuf>,
 }
 
 pub struct RunOutcome {
@@ -276,10 +281,14 @@ pub fn run_summary(cfg: &EvalConfig, manifest: &RunManifest, sets: &[(PathBuf, E
 /// Run `config` (after the options' overrides) and write its run folder.
 pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter) -> Result<RunOutcome, EvalError> {
     let started = Instant::now();
-    let cfg = config.with_overrides(opts.threads, opts.out.as_deref(), opts.limit).map_err(ConfigError::Override)?;
+    let mut cfg = config.with_overrides(opts.threads, opts.out.as_deref(), opts.limit).map_err(ConfigError::Override)?;
+    if opts.feature_store.is_some() {
+        cfg.runtime.feature_store = opts.feature_store.clone();
+    }
     let threads = cfg.threads();
     let mut ctx = BuildContext::new(threads, cfg.seed);
     ctx.ort_library = cfg.runtime.library.clone();
+    ctx.feature_store = cfg.runtime.feature_store.as_deref().map(FeatureStore::open).transpose()?.map(std::sync::Arc::new);
     let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|source| EvalError::AgentConfig { config: cfg.path.clone(), source })?;
 
     let mut sets = Vec::new();

@@ -17,6 +17,7 @@ mod report;
 mod robovln;
 mod shards;
 mod smart;
+mod store;
 mod tables;
 mod torch_export;
 mod trust;

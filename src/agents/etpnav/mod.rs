@@ -147,17 +147,13 @@ pub struct Pipeline {
 
 impl Pipeline {
     pub fn stats(&self) -> serde_json::Value {
-        let c = self.cache.stats();
         serde_json::json!({
             "waypoints": self.waypoints.name(),
             "planner": self.planner.name(),
             "node_encoder": self.nodes.name(),
             "controller": self.controller.name(),
             "models": self.models.as_ref().map(|m| m.dir.display().to_string()),
-            "feature_cache": {
-                "enabled": self.cache.enabled(),
-                "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate(),
-            },
+            "feature_cache": self.cache.stats_json(),
             "timings": self.timings.json(),
         })
     }
@@ -218,7 +214,7 @@ impl Pipeline {
             nodes,
             planner,
             controller,
-            cache: FeatureCache::new(cache),
+            cache: FeatureCache::new(cache).with_store(ctx.feature_store.clone()),
             timings,
             options: PipelineOptions { heading_bucket_deg: bucket, max_traj_len, loc_threshold },
             models,

@@ -227,7 +227,7 @@ impl OvlMap {
             tokens,
             max_planning_steps,
             bucket,
-            cache: FeatureCache::new(cache),
+            cache: FeatureCache::new(cache).with_store(ctx.feature_store.clone()),
             timings,
             models: md.map(|m| m.dir),
             executor: executor.to_string(),
@@ -279,7 +279,6 @@ impl AgentFactory for OvlMapFactory {
 
 impl OvlMap {
     fn stats(&self) -> serde_json::Value {
-        let c = self.cache.stats();
         serde_json::json!({
             "waypoints": self.waypoints.name(),
             "executor": self.executor,
@@ -289,7 +288,7 @@ impl OvlMap {
                 "worst_case_bytes": grid::dense_bytes(m.config.size_m, m.config.resolution, MAP_DIM),
             })),
             "models": self.models.as_ref().map(|d| d.display().to_string()),
-            "feature_cache": { "enabled": self.cache.enabled(), "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate() },
+            "feature_cache": self.cache.stats_json(),
             "timings": self.timings.json(),
         })
     }

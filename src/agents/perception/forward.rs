@@ -12,6 +12,9 @@ use std::sync::Arc;
 
 pub struct ForwardView {
     pub scene: Arc<str>,
+    /// The capture's digest (the feature cache's key) and the store's namespace part of it.
+    capture: Arc<str>,
+    store_ns: Option<StoreContext>,
     pub node: usize,
     pub bucket: i32,
     /// The agent's pose when the view was taken, with the heading the view was rendered at.
@@ -23,6 +26,14 @@ pub struct ForwardView {
     pub depth_height: usize,
 }
 
+/// What the feature store needs of the view's capture (None with exact observations, whose
+/// site ids mean nothing to another run).
+struct StoreContext {
+    scene: String,
+    capture: String,
+    per_turn: i32,
+}
+
 impl ForwardView {
     pub fn new(env: &mut ReplayEnv, bucket_deg: f64) -> Result<Self, AgentError> {
         let pose = env.pose();
@@ -32,8 +43,11 @@ impl ForwardView {
         let obs = env.observe(wrap_angle(heading - pose.heading), Channels::Both)?;
         let profile = env.profile();
         let depth_m = obs.depth.iter().map(|&d| depth_metres(profile, d)).collect();
+        let store_ns = env.exact().is_none().then(|| StoreContext { scene: env.capture().scene_id().to_string(), capture: env.capture().path().display().to_string(), per_turn });
         Ok(ForwardView {
             scene: env.capture().scene_id().into(),
+            capture: env.capture().digest().into(),
+            store_ns,
             node: obs.node,
             bucket,
             pose: Pose { position: pose.position, heading },
@@ -60,9 +74,10 @@ impl ForwardView {
 
     /// The view's feature from a per-view encoder, through the cache.
     pub fn features(&self, enc: &ViewEncoder, cache: &FeatureCache) -> Result<Feature, AgentError> {
-        let key = FeatureKey::new(&self.scene, self.node as u32, self.bucket, &enc.name);
+        let key = FeatureKey::new(&self.capture, self.node as u32, self.bucket, &enc.name);
+        let ns = self.store_ns.as_ref().filter(|_| cache.store().is_some()).and_then(|c| enc.namespace(&c.scene, &c.capture, &self.capture, c.per_turn));
         let mut f = cache
-            .get_or_compute(&[key], |_| {
+            .get_or_compute_stored(&[key], ns.as_ref(), |_| {
                 let out = enc.model.run_one(&[(enc.input_name, &self.input(enc.input)?)], enc.output_name)?;
                 crate::models::cache::split_rows(out)
             })

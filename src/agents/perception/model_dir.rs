@@ -30,20 +30,25 @@ impl ModelDir {
 
     /// `file`.onnx loaded as `contract` (errors name the model).
     pub fn load(&self, file: &str, contract: &'static Contract) -> Result<Arc<Model>, AgentError> {
+        self.load_logged(file, contract).map(|(m, _)| m)
+    }
+
+    /// The model and its file's SHA-256 (as the run's record logs it).
+    fn load_logged(&self, file: &str, contract: &'static Contract) -> Result<(Arc<Model>, String), AgentError> {
         let path = self.path(file);
         if !path.is_file() {
             return Err(opt_err("models", format!("{} not found", path.display())));
         }
         let model = Model::load(&self.runtime, &path, contract).map_err(model_err)?;
-        self.log.record(&model);
-        Ok(Arc::new(model))
+        let sha256 = self.log.record(&model);
+        Ok((Arc::new(model), sha256))
     }
 
     /// A per-view encoder: `file`.onnx as `contract`, fed `input`.
     pub fn encoder(&self, file: &str, contract: &'static Contract, input: ViewInput) -> Result<Arc<ViewEncoder>, AgentError> {
-        let model = self.load(file, contract)?;
+        let (model, sha256) = self.load_logged(file, contract)?;
         let (input_name, output_name) = (contract.inputs[0].name, contract.outputs[0].name);
-        Ok(Arc::new(ViewEncoder { name: file.to_string(), model, input, input_name, output_name }))
+        Ok(Arc::new(ViewEncoder { name: file.to_string(), sha256, model, input, input_name, output_name }))
     }
 
     /// A text encoder and the tokenizer beside it.

@@ -11,7 +11,7 @@ use crate::agents::AgentError;
 use crate::env::ReplayEnv;
 use crate::format::cubemap::Channels;
 use crate::geometry::wrap_angle;
-use crate::models::{preprocess, Feature, FeatureCache, FeatureKey, Model, ModelError, Tensor};
+use crate::models::{preprocess, Feature, FeatureCache, FeatureKey, Model, ModelError, Namespace, NamespaceInfo, Tensor};
 use crate::profile::SensorProfile;
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -27,14 +27,48 @@ pub enum ViewInput {
     Depth,
 }
 
+impl ViewInput {
+    /// How the feature store names the input (part of its namespace).
+    pub fn store_name(self) -> &'static str {
+        match self {
+            ViewInput::ClipRgb => "clip-rgb",
+            ViewInput::ImagenetRgb => "imagenet-rgb",
+            ViewInput::Depth => "depth-m",
+        }
+    }
+}
+
 /// A per-view encoder: a model, which input it needs and which output it caches.
 pub struct ViewEncoder {
     /// Cache key part: names the encoder (the model file stem).
     pub name: String,
+    /// SHA-256 of the model file: the feature store keys on the encoder's bytes, not its name.
+    pub sha256: String,
     pub model: Arc<Model>,
     pub input: ViewInput,
     pub input_name: &'static str,
     pub output_name: &'static str,
+}
+
+impl ViewEncoder {
+    /// The feature store's namespace of this encoder's views of one capture (None when the
+    /// model's digest is unknown: its entries could not be told from another model's).
+    pub fn namespace(&self, scene: &str, capture_path: &str, capture_sha256: &str, heading_buckets: i32) -> Option<Namespace> {
+        if self.sha256.is_empty() {
+            return None;
+        }
+        Some(Namespace::new(NamespaceInfo {
+            scene: scene.to_string(),
+            capture: capture_path.to_string(),
+            capture_sha256: capture_sha256.to_string(),
+            encoder: self.name.clone(),
+            encoder_sha256: self.sha256.clone(),
+            input: self.input.store_name().to_string(),
+            output: self.output_name.to_string(),
+            heading_buckets,
+            view_pipeline_version: crate::models::store::VIEW_PIPELINE_VERSION,
+        }))
+    }
 }
 
 pub fn model_err(e: ModelError) -> AgentError {
@@ -91,7 +125,16 @@ impl Panorama {
         if let Some(f) = self.features.get(&enc.name) {
             return Ok(f.clone());
         }
-        let keys: Vec<FeatureKey> = (0..NUM_VIEWS).map(|i| FeatureKey::new(&self.scene, self.node as u32, self.view_bucket(i), &enc.name)).collect();
+        // keyed by the capture's digest: two datasets' captures of one scene have other sensors
+        let keys: Vec<FeatureKey> = (0..NUM_VIEWS).map(|i| FeatureKey::new(env.capture().digest(), self.node as u32, self.view_bucket(i), &enc.name)).collect();
+        // exact observations' sites are numbered in the order a run reaches them, so a site id
+        // means nothing to another run: only lattice views are stored
+        let ns = if cache.store().is_some() && env.exact().is_none() {
+            let c = env.capture();
+            enc.namespace(c.scene_id(), &c.path().display().to_string(), c.digest(), self.buckets_per_turn)
+        } else {
+            None
+        };
         let capture = env.capture();
         let exact = env.exact();
         let position = self.position;
@@ -100,7 +143,7 @@ impl Panorama {
         let node = self.node;
         let (cube_slot, rgb_views) = (&mut self.cube, &mut self.rgb_views);
         let feats = cache
-            .get_or_compute(&keys, |miss| {
+            .get_or_compute_stored(&keys, ns.as_ref(), |miss| {
                 // Lattice replay decodes the node's cube once per step; exact views are rendered.
                 let source = match exact {
                     Some(r) => ViewSource::Exact(r),

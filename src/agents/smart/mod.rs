@@ -201,7 +201,7 @@ impl Smart {
             explore,
             controller,
             controller_name,
-            cache: FeatureCache::new(o.bool("cache", true)?),
+            cache: FeatureCache::new(o.bool("cache", true)?).with_store(ctx.feature_store.clone()),
             seed: ctx.seed,
             scenes: Mutex::new(BTreeMap::new()),
             run_dir: OnceLock::new(),
@@ -297,7 +297,6 @@ impl Smart {
                     "explore_seconds": m.explore_seconds, "build_seconds": m.build_seconds, "reused": m.reused }),
             );
         }
-        let c = self.cache.stats();
         let per = |x: f64| if n_scenes == 0 { 0.0 } else { x / n_scenes as f64 };
         let steps = self.nav_steps.load(Ordering::Relaxed);
         serde_json::json!({
@@ -320,7 +319,7 @@ impl Smart {
             "exploration": { "steps_per_scene": per(explore_steps as f64), "seconds_per_scene": per(explore_s), "memory_build_seconds_per_scene": per(build_s) },
             "navigation": { "episodes": self.episodes.load(Ordering::Relaxed), "steps": steps, "seconds_per_step": self.nav_nanos.load(Ordering::Relaxed) as f64 / 1e9 / steps.max(1) as f64 },
             "scenes": per_scene,
-            "feature_cache": { "enabled": self.cache.enabled(), "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate() },
+            "feature_cache": self.cache.stats_json(),
         })
     }
 }
