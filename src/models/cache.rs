@@ -72,6 +72,11 @@ pub struct CacheStats {
     pub hits: u64,
     pub misses: u64,
     pub entries: u64,
+    /// Encoder calls made for misses, the views they encoded, and the largest batch: how well
+    /// a step's views fill one model call (what keeps a GPU busy).
+    pub batches: u64,
+    pub batched_views: u64,
+    pub max_batch: u64,
 }
 
 impl CacheStats {
@@ -91,6 +96,9 @@ pub struct FeatureCache {
     shards: Vec<Mutex<HashMap<FeatureKey, Arc<Slot>>>>,
     hits: AtomicU64,
     misses: AtomicU64,
+    batches: AtomicU64,
+    batched_views: AtomicU64,
+    max_batch: AtomicU64,
 }
 
 impl Default for FeatureCache {
@@ -109,7 +117,16 @@ impl FeatureCache {
             shards: (0..32).map(|_| Mutex::new(HashMap::new())).collect(),
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
+            batches: AtomicU64::new(0),
+            batched_views: AtomicU64::new(0),
+            max_batch: AtomicU64::new(0),
         }
+    }
+
+    fn count_batch(&self, n: usize) {
+        self.batches.fetch_add(1, Ordering::Relaxed);
+        self.batched_views.fetch_add(n as u64, Ordering::Relaxed);
+        self.max_batch.fetch_max(n as u64, Ordering::Relaxed);
     }
 
     /// Back the cache with a persistent store (ignored when the cache is disabled: that is the
@@ -132,6 +149,7 @@ impl FeatureCache {
         let c = self.stats();
         let mut v = serde_json::json!({
             "enabled": self.enabled, "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate(),
+            "encoder_batches": c.batches, "mean_batch": if c.batches == 0 { 0.0 } else { c.batched_views as f64 / c.batches as f64 }, "max_batch": c.max_batch,
         });
         if let Some(s) = &self.store {
             let st = s.stats();
@@ -152,7 +170,14 @@ impl FeatureCache {
 
     pub fn stats(&self) -> CacheStats {
         let entries = self.shards.iter().map(|s| s.lock().unwrap_or_else(|e| e.into_inner()).len() as u64).sum();
-        CacheStats { hits: self.hits.load(Ordering::Relaxed), misses: self.misses.load(Ordering::Relaxed), entries }
+        CacheStats {
+            hits: self.hits.load(Ordering::Relaxed),
+            misses: self.misses.load(Ordering::Relaxed),
+            entries,
+            batches: self.batches.load(Ordering::Relaxed),
+            batched_views: self.batched_views.load(Ordering::Relaxed),
+            max_batch: self.max_batch.load(Ordering::Relaxed),
+        }
     }
 
     pub fn clear(&self) {
@@ -189,6 +214,7 @@ impl FeatureCache {
             }
             self.misses.fetch_add(uniq.len() as u64, Ordering::Relaxed);
             self.hits.fetch_add((keys.len() - uniq.len()) as u64, Ordering::Relaxed);
+            self.count_batch(uniq.len());
             let feats: Vec<Feature> = check_count(compute(&uniq)?, uniq.len())?.into_iter().map(Arc::new).collect();
             return Ok(pos.into_iter().map(|i| feats[i].clone()).collect());
         }
@@ -223,6 +249,7 @@ impl FeatureCache {
         }
         // 3. encode the rest, before waiting on anyone else
         if !owned.is_empty() {
+            self.count_batch(owned.len());
             let miss_keys: Vec<FeatureKey> = owned.iter().map(|(k, _)| k.clone()).collect();
             match compute(&miss_keys).and_then(|v| check_count(v, miss_keys.len())) {
                 Ok(feats) => {
@@ -315,6 +342,7 @@ mod tests {
         }
         let s = c.stats();
         assert_eq!((s.hits, s.misses, s.entries), (5, 5, 5));
+        assert_eq!((s.batches, s.batched_views, s.max_batch), (1, 5, 5), "one model call for the five misses, none for the hits");
         assert!((s.hit_rate() - 0.5).abs() < 1e-12);
     }
 
