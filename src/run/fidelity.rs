@@ -164,12 +164,17 @@ fn ensure_captures(plan: &SynthPlan, spacing: f64, dir: &Path, scenes: &BTreeSet
     let (mut bytes, mut nodes) = (0, 0);
     for (scene, profile) in scenes {
         let path = capture_for(dir, scene, profile);
-        let current = path.is_file() && SceneCapture::open(&path).is_ok_and(|c| (c.header.lattice.spacing - spacing).abs() < 1e-9);
-        if !current {
-            let built = build_scene(&plan, scene, &profiles[profile])?;
-            write_capture(&built, &path)?;
-        }
-        let c = SceneCapture::open(&path)?;
+        // A capture is read whole: open an existing one once, both to see whether it is at this
+        // spacing and to count its nodes; only a rebuilt one is opened again.
+        let existing = if path.is_file() { SceneCapture::open(&path).ok().filter(|c| (c.header.lattice.spacing - spacing).abs() < 1e-9) } else { None };
+        let c = match existing {
+            Some(c) => c,
+            None => {
+                let built = build_scene(&plan, scene, &profiles[profile])?;
+                write_capture(&built, &path)?;
+                SceneCapture::open(&path)?
+            }
+        };
         nodes += c.node_count();
         bytes += std::fs::metadata(&path).map_err(|source| FidelityError::Io { path: path.clone(), source })?.len();
     }
