@@ -299,7 +299,7 @@ impl EtpnavAgent {
         let mut planner = p.planner.start_episode(env, ctx)?;
         let mut map = TopoMap::new(p.options.loc_threshold);
         let mut prev: Option<usize> = None;
-        let mut out = trace::EpisodeTraceOut { waypoints: p.waypoints.name().into(), planner: p.planner.name().into(), steps: Vec::new() };
+        let mut out = trace::EpisodeTrace { waypoints: p.waypoints.name().into(), planner: p.planner.name().into(), steps: Vec::new() };
         p.timings.episodes.fetch_add(1, Ordering::Relaxed);
         for stepk in 0..max_len {
             if env.is_done() {
