@@ -8,6 +8,7 @@
 //! ([`RunSummary`]), the tables, and `.lock` while a process runs it.
 
 pub mod comparison;
+pub mod inputs;
 pub mod io;
 pub mod summarize;
 pub mod version;
