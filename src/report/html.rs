@@ -4,7 +4,7 @@
 //! when given, a comparison with another run. The page's only script sorts the tables.
 
 use super::plots::{self, Bar, EpisodePlot, Extent};
-use super::run_view::{collision_points, last_graph, ReportError, RunView};
+use super::run_view::{collision_points, ReportError, RunView};
 use super::table::escape_html as esc;
 use super::{pct, Table, DASH};
 use crate::results::comparison::RunComparison;
@@ -157,7 +157,7 @@ fn episode_figures(view: &RunView, out: &mut String, styles: &mut String) -> Res
     let mut plotted = 0;
     out.push_str("<div class=\"figs\">");
     for (i, r) in view.records.iter().enumerate() {
-        let ep = view.episodes.get(&r.key());
+        let ep = view.episode(&r.key());
         let start = r.trajectory.first().copied().or(ep.map(|e| e.start_position));
         let floor = start.and_then(|p| view.scenes.get(&r.scene_id)?.floor_at(p));
         let _ = write!(out, "<figure class=\"ep\" id=\"ep-{i}\">");
@@ -182,7 +182,7 @@ fn episode_figures(view: &RunView, out: &mut String, styles: &mut String) -> Res
                 start,
                 goal: ep.and_then(|e| e.goal()).map(|g| (g.position, g.radius)),
                 collisions: view.forward_step.get(&(r.dataset.clone(), r.split.clone())).map_or_else(Vec::new, |&s| collision_points(r, s)),
-                graph: last_graph(&r.agent),
+                graph: view.graphs[i].clone(),
             };
             let svg = plots::episode_svg(&plot, extent, size)?;
             let _ = write!(out, "<div class=\"map {class}\" style=\"width: {}px; height: {}px\">{svg}</div>", size.0, size.1);
@@ -222,7 +222,7 @@ fn distributions(view: &RunView, out: &mut String) -> Result<(), ReportError> {
     }
     let bars: Vec<Bar> = counts.iter().enumerate().map(|(b, &c)| Bar { from: b as f64 * width, to: (b + 1) as f64 * width, value: c as f64, label: if c > 0 { c.to_string() } else { String::new() } }).collect();
     out.push_str(&plots::bar_chart_svg("Navigation error", "NE (m)", "episodes", &bars, None, (460, 280))?);
-    let by_length: Vec<(f64, bool)> = scored.iter().filter_map(|r| Some((view.episodes.get(&r.key())?.info.geodesic_distance, r.succeeded()?))).filter(|(d, _)| d.is_finite()).collect();
+    let by_length: Vec<(f64, bool)> = scored.iter().filter_map(|r| Some((view.episode(&r.key())?.info.geodesic_distance, r.succeeded()?))).filter(|(d, _)| d.is_finite()).collect();
     if !by_length.is_empty() {
         let lo = (by_length.iter().map(|x| x.0).fold(f64::INFINITY, f64::min) / 2.0).floor() * 2.0;
         let top = (by_length.iter().map(|x| x.0).fold(0.0, f64::max) / 2.0).ceil() * 2.0;

@@ -1,17 +1,21 @@
 //! A run folder as `vln report` sees it: its manifest, its records, its summary (or one made
 //! from the records of an unfinished run), and, for the plots, each episode as its episodes
-//! file gives it and each scene's navigability maps from its capture.
+//! file gives it, each scene's navigability maps from its capture, and each graph agent's
+//! graph at its last planning step.
 //!
 //! Inputs the run read but that are gone or changed since do not stop a report: the tables
 //! need only the run folder, so a missing episodes file or capture becomes a note on the page
-//! (and plots without that layer). A file that is there but damaged is an error.
+//! (and plots without that layer). A file that is there but damaged is an error, and so is a
+//! record whose agent trace is malformed (the record is the run's own output: a damaged one
+//! is not a stale input).
 
+use crate::agents::etpnav::trace::{EpisodeTrace, TraceError};
 use crate::env::Action;
-use crate::format::capture::SceneCapture;
-use crate::format::episodes::{Episode, EpisodeSet};
+use crate::format::episodes::Episode;
 use crate::format::FormatError;
 use crate::geometry::Point3;
 use crate::nav::NavMap;
+use crate::results::inputs::{IfMissing, InputError, InputKind, InputNote, InputReader, RunEpisodes};
 use crate::results::{self, io, EpisodeKey, EpisodeRecord, ResultsError, RunManifest, RunSummary, SummaryRow};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -22,6 +26,10 @@ pub enum ReportError {
     Results(#[from] ResultsError),
     #[error(transparent)]
     Format(#[from] FormatError),
+    #[error(transparent)]
+    Inputs(#[from] InputError),
+    #[error("{}: episode {key}: its agent trace cannot be drawn", records.display())]
+    Trace { records: PathBuf, key: String, #[source] source: TraceError },
     #[error(transparent)]
     Plot(#[from] super::plots::PlotError),
 }
@@ -46,10 +54,14 @@ pub struct RunView {
     /// The summary's rows, or for an unfinished run rows made from its records.
     pub rows: Vec<SummaryRow>,
     pub records: Vec<EpisodeRecord>,
+    /// The graph at each record's last planning step (by index into `records`); None for
+    /// agents without a graph.
+    pub graphs: Vec<Option<super::plots::GraphLayer>>,
     /// Episodes the run's config selects (its files, `ids` and `limit`), when its files could
     /// be read: more than `records.len()` for an unfinished run.
     pub planned: Option<usize>,
-    pub episodes: BTreeMap<EpisodeKey, Episode>,
+    /// The episodes files that are there.
+    pub episodes: RunEpisodes,
     /// The forward step of each (dataset, split)'s sensor profile, for finding collisions.
     pub forward_step: BTreeMap<(String, String), f64>,
     /// By scene id.
@@ -62,14 +74,38 @@ impl RunView {
     pub fn complete(&self) -> bool {
         self.summary.is_some()
     }
+
+    /// The episode of a record, when its episodes file is there.
+    pub fn episode(&self, key: &EpisodeKey) -> Option<&Episode> {
+        self.episodes.get(key).map(|(e, _)| e)
+    }
+}
+
+/// What a missing or changed input means for the page.
+fn note_text(note: &InputNote) -> String {
+    let means = match (note, note.kind()) {
+        (InputNote::Missing { .. }, InputKind::EpisodesFile) => "its episodes are plotted without reference path and goal",
+        (InputNote::Missing { .. }, InputKind::Capture) => "its episodes are plotted without the navigability map",
+        (InputNote::Changed { .. }, InputKind::EpisodesFile) => "reference paths and goals are today's",
+        (InputNote::Changed { .. }, InputKind::Capture) => "navigability maps are today's",
+    };
+    format!("{note}: {means}")
 }
 
 /// Reads a run folder, its episodes files and its captures.
 pub fn load_run(dir: &Path) -> Result<RunView, ReportError> {
     let manifest = io::load_manifest(dir)?;
-    let mut records = io::read_records_checked(&dir.join(results::EPISODES_FILE), Some(&manifest.config_hash))?;
+    let records_path = dir.join(results::EPISODES_FILE);
+    let mut records = io::read_records_checked(&records_path, Some(&manifest.config_hash))?;
     // Shown by split, then episode id in numeric order where ids are numbers (VLN-CE's are).
     records.sort_by_cached_key(|r| (r.dataset.clone(), r.split.clone(), r.episode_id.parse::<u64>().unwrap_or(u64::MAX), r.episode_id.clone()));
+    let graphs = records
+        .iter()
+        .map(|r| {
+            let trace = EpisodeTrace::read(&r.agent).map_err(|source| ReportError::Trace { records: records_path.clone(), key: r.key_string(), source })?;
+            Ok(trace.as_ref().and_then(last_graph))
+        })
+        .collect::<Result<Vec<_>, ReportError>>()?;
     let summary_path = dir.join(results::SUMMARY_FILE);
     let summary = if summary_path.is_file() { Some(io::load_summary(&summary_path)?) } else { None };
     let rows = match &summary {
@@ -79,45 +115,30 @@ pub fn load_run(dir: &Path) -> Result<RunView, ReportError> {
             results::summarize(&records, seed, resamples)
         }
     };
+    // Missing inputs are notes: the tables need only the run folder.
+    let reader = InputReader::new(&dir.join(results::MANIFEST_FILE), IfMissing::Note);
     let mut notes = Vec::new();
-    let mut episodes = BTreeMap::new();
-    let mut forward_step = BTreeMap::new();
-    let mut planned = Some(0usize);
+    let listed = &manifest.identity.episodes_files;
+    let episodes = reader.episodes(listed, &mut notes)?;
     let selection = &manifest.config["episodes"];
     let ids: Vec<&str> = selection.get("ids").and_then(|v| v.as_array()).map(|a| a.iter().filter_map(|s| s.as_str()).collect()).unwrap_or_default();
     let limit = selection.get("limit").and_then(|v| v.as_u64()).map_or(usize::MAX, |l| l as usize);
-    for file in &manifest.identity.episodes_files {
-        let path = PathBuf::from(&file.path);
-        if !path.is_file() {
-            notes.push(format!("episodes file {} is not there: its episodes are plotted without reference path and goal", file.path));
-            planned = None;
-            continue;
-        }
-        let (set, digest) = EpisodeSet::read_with_digest(&path)?;
-        if digest != file.sha256 {
-            notes.push(format!("episodes file {} has changed since the run (sha256 {digest}, the run read {}): reference paths are today's", file.path, file.sha256));
-        }
-        forward_step.insert((set.info.dataset.clone(), set.info.split.clone()), set.info.profile.forward_step);
-        let chosen = set.episodes.iter().filter(|e| ids.is_empty() || ids.contains(&e.episode_id.as_str())).take(limit).count();
-        planned = planned.map(|n| n + chosen);
-        for ep in set.episodes {
-            episodes.insert((set.info.dataset.clone(), set.info.split.clone(), ep.episode_id.clone()), ep);
-        }
+    let mut forward_step = BTreeMap::new();
+    let mut chosen = 0;
+    for file in &episodes.files {
+        forward_step.insert((file.info.dataset.clone(), file.info.split.clone()), file.info.profile.forward_step);
+        chosen += file.episodes.iter().filter(|e| ids.is_empty() || ids.contains(&e.episode_id.as_str())).take(limit).count();
     }
+    let planned = (episodes.files.len() == listed.len()).then_some(chosen);
     let mut scenes = BTreeMap::new();
     for file in &manifest.identity.captures {
-        let path = PathBuf::from(&file.path);
-        if !path.is_file() {
-            notes.push(format!("scene capture {} is not there: its episodes are plotted without the navigability map", file.path));
-            continue;
+        // Only the maps are kept: a capture is read whole, and a run can list many.
+        if let Some(capture) = reader.capture(file, &mut notes)? {
+            scenes.insert(capture.scene_id().to_string(), SceneMaps { navmaps: capture.header.navmaps.clone() });
         }
-        let capture = SceneCapture::open(&path)?;
-        if capture.digest() != file.sha256 {
-            notes.push(format!("scene capture {} has changed since the run (sha256 {}, the run read {})", file.path, capture.digest(), file.sha256));
-        }
-        scenes.insert(capture.scene_id().to_string(), SceneMaps { navmaps: capture.header.navmaps.clone() });
     }
-    Ok(RunView { dir: dir.to_path_buf(), manifest, summary, rows, records, planned, episodes, forward_step, scenes, notes })
+    let notes = notes.iter().map(note_text).collect();
+    Ok(RunView { dir: dir.to_path_buf(), manifest, summary, rows, records, graphs, planned, episodes, forward_step, scenes, notes })
 }
 
 /// The positions where a MOVE_FORWARD moved the agent less than a full step: where it ran
@@ -134,32 +155,14 @@ pub fn collision_points(rec: &EpisodeRecord, forward_step: f64) -> Vec<Point3> {
 }
 
 /// The graph of a graph agent's trace (ETPNav and the pipelines on it) at its last planning
-/// step; None for agents whose trace has no graph.
-pub fn last_graph(agent: &serde_json::Value) -> Option<super::plots::GraphLayer> {
-    let step = agent.get("steps")?.as_array()?.last()?;
-    let point = |v: &serde_json::Value| -> Option<Point3> {
-        let a = v.as_array()?;
-        Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?, a.get(2)?.as_f64()?])
-    };
-    let nodes: Vec<Point3> = step.get("nodes")?.as_array()?.iter().filter_map(point).collect();
-    let ghosts = step
-        .get("ghosts")
-        .and_then(|g| g.as_array())
-        .map(|g| {
-            g.iter()
-                .filter_map(|g| {
-                    let fronts = g.get("fronts")?.as_array()?.iter().filter_map(|f| f.as_u64().map(|f| f as usize)).collect();
-                    Some((point(g.get("position")?)?, fronts))
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    let edges = step
-        .get("edges")
-        .and_then(|e| e.as_array())
-        .map(|e| e.iter().filter_map(|e| Some((e.get(0)?.as_u64()? as usize, e.get(1)?.as_u64()? as usize))).collect())
-        .unwrap_or_default();
-    Some(super::plots::GraphLayer { nodes, ghosts, edges })
+/// step; None for a trace without steps or whose last step has no graph (map-less agents).
+pub fn last_graph(trace: &EpisodeTrace) -> Option<super::plots::GraphLayer> {
+    let step = trace.steps.last().filter(|s| !s.nodes.is_empty())?;
+    Some(super::plots::GraphLayer {
+        nodes: step.nodes.clone(),
+        ghosts: step.ghosts.iter().map(|g| (g.position, g.fronts.clone())).collect(),
+        edges: step.edges.iter().map(|&(a, b, _)| (a, b)).collect(),
+    })
 }
 
 #[cfg(test)]
@@ -182,15 +185,17 @@ mod tests {
 
     #[test]
     fn the_last_planning_steps_graph() {
-        let trace = serde_json::json!({"steps": [
-            {"nodes": [[0.0, 0.0, 0.0]], "ghosts": [], "edges": []},
-            {"nodes": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "ghosts": [{"id": 3, "position": [2.0, 0.0, 0.0], "fronts": [1]}], "edges": [[0, 1, 1.0]]}
-        ]});
+        let read = |v: serde_json::Value| EpisodeTrace::read(&v).unwrap().unwrap();
+        let trace = read(serde_json::json!({"steps": [
+            {"position": [0.0, 0.0, 0.0], "heading": 0.0, "nodes": [[0.0, 0.0, 0.0]], "ghosts": [], "edges": []},
+            {"position": [1.0, 0.0, 0.0], "heading": 0.0, "nodes": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "ghosts": [{"id": 3, "position": [2.0, 0.0, 0.0], "fronts": [1]}], "edges": [[0, 1, 1.0]]}
+        ]}));
         let g = last_graph(&trace).unwrap();
         assert_eq!(g.nodes.len(), 2);
         assert_eq!(g.ghosts, vec![([2.0, 0.0, 0.0], vec![1])]);
         assert_eq!(g.edges, vec![(0, 1)]);
-        assert!(last_graph(&serde_json::Value::Null).is_none());
-        assert!(last_graph(&serde_json::json!({"steps": []})).is_none());
+        assert!(last_graph(&read(serde_json::json!({"steps": []}))).is_none());
+        // a map-less agent's steps: no graph to draw
+        assert!(last_graph(&read(serde_json::json!({"steps": [{"position": [0.0, 0.0, 0.0], "heading": 0.0, "actions": 2}]}))).is_none());
     }
 }

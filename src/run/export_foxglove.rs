@@ -14,25 +14,28 @@
 //!
 //! Only the run folder's files are read (run.json, episodes.jsonl; summary.json need not exist:
 //! an unfinished run exports the episodes it finished), plus the episodes files and captures
-//! its identity lists, found at the paths it recorded.
+//! its identity lists, found at the paths it recorded (`results::inputs`, as `vln report`
+//! reads them, but a missing one is an error here: the file would lack what it is for).
 
+use crate::agents::etpnav::trace::{EpisodeTrace, GoalTrace, StepTrace, TraceError};
 use crate::agents::perception::NUM_VIEWS;
 use crate::format::capture::SceneCapture;
 use crate::format::channels::{EPISODE_GOAL, EPISODE_REFERENCE_PATH, SCENE_NAVMAP, STATIC_TIME_NS, TF, WORLD_FRAME};
 use crate::format::cubemap::Channels;
-use crate::format::episodes::{Episode, EpisodeSet};
+use crate::format::episodes::Episode;
 use crate::format::foxglove_frames as frames;
 use crate::format::mcap_io::{foxglove_pose, timestamp, McapOut};
 use crate::format::FormatError;
 use crate::geometry::{heading_to_quaternion, wrap_angle, Point3};
 use crate::profile::SensorProfile;
+use crate::results::inputs::{IfMissing, InputError, InputKind, InputNote, InputReader, RunEpisodes};
 use crate::results::{self, io, EpisodeRecord, ResultsError};
 use foxglove::messages::{
     line_primitive, scene_entity_deletion, Color, CompressedImage, CylinderPrimitive, FrameTransforms, LinePrimitive, Pose, PoseInFrame, PosesInFrame, SceneEntity,
     SceneEntityDeletion, SceneUpdate, SpherePrimitive, Vector3,
 };
 use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -112,57 +115,22 @@ pub enum ExportError {
     Records { path: PathBuf, #[source] source: ResultsError },
     #[error("{}: no finished episode to export", path.display())]
     NoEpisodes { path: PathBuf },
-    #[error("{}: the episodes file {} that run.json lists cannot be read", run_json.display(), path.display())]
-    EpisodesFile { run_json: PathBuf, path: PathBuf, #[source] source: FormatError },
+    #[error(transparent)]
+    Inputs(#[from] InputError),
     #[error("{}: episode {key} is in none of the run's episodes files ({files})", records.display())]
     MissingEpisode { records: PathBuf, key: String, files: String },
     #[error("{}: episode {key}: scene `{scene}` has no capture among those run.json lists; export without the views (--no-views)", run_json.display())]
     NoCapture { run_json: PathBuf, key: String, scene: String },
     #[error("{}: the capture of episode {key} cannot be used for its views; export without them (--no-views)", path.display())]
     Capture { path: PathBuf, key: String, #[source] source: FormatError },
+    #[error("episode {key}: its scene's capture cannot be read for the views; export without them (--no-views)")]
+    CaptureInput { key: String, #[source] source: InputError },
+    #[error("{}: episode {key}: its agent trace cannot be exported", records.display())]
+    Trace { records: PathBuf, key: String, #[source] source: TraceError },
     #[error("{}: episode {key}: {reason}", records.display())]
     BadRecord { records: PathBuf, key: String, reason: String },
     #[error("cannot write the Foxglove file")]
     Write(#[source] FormatError),
-}
-
-/// The graph agents' trace (`agents::etpnav::trace`), as far as the export reads it.
-#[derive(Debug, Deserialize)]
-struct TraceIn {
-    steps: Vec<StepIn>,
-}
-
-#[derive(Debug, Deserialize)]
-struct StepIn {
-    position: Point3,
-    heading: f64,
-    #[serde(default)]
-    node: Option<usize>,
-    #[serde(default)]
-    nodes: Vec<Point3>,
-    #[serde(default)]
-    ghosts: Vec<GhostIn>,
-    #[serde(default)]
-    edges: Vec<(usize, usize, f64)>,
-    #[serde(default)]
-    goal: Option<GoalIn>,
-    #[serde(default)]
-    actions: usize,
-}
-
-#[derive(Debug, Deserialize)]
-struct GhostIn {
-    id: usize,
-    position: Point3,
-    #[serde(default)]
-    fronts: Vec<usize>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-enum GoalIn {
-    Ghost { id: usize, position: Point3 },
-    Stop { node: usize, position: Point3 },
 }
 
 /// `/run/info`: what the file holds.
@@ -283,33 +251,18 @@ impl Out {
     }
 }
 
-/// The episodes files of a run, by episode key, with the file's sensor profile.
-struct Episodes {
-    by_key: HashMap<(String, String, String), (Episode, usize)>,
-    profiles: Vec<SensorProfile>,
-    files: Vec<PathBuf>,
-}
-
-fn read_episodes(run_json: &Path, identity: &results::RunIdentity, warnings: &mut Vec<String>) -> Result<Episodes, ExportError> {
-    let mut out = Episodes { by_key: HashMap::new(), profiles: Vec::new(), files: Vec::new() };
-    for f in &identity.episodes_files {
-        let path = PathBuf::from(&f.path);
-        let (set, digest) = EpisodeSet::read_with_digest(&path).map_err(|source| ExportError::EpisodesFile { run_json: run_json.to_path_buf(), path: path.clone(), source })?;
-        if digest != f.sha256 {
-            warnings.push(format!("{}: changed since the run (sha256 {digest}, run.json has {}); the reference paths and goals are the file's as it is now", path.display(), f.sha256));
-        }
-        let k = out.profiles.len();
-        for ep in set.episodes {
-            out.by_key.insert((set.info.dataset.clone(), set.info.split.clone(), ep.episode_id.clone()), (ep, k));
-        }
-        out.profiles.push(set.info.profile);
-        out.files.push(path);
+/// The warning an input changed since the run gives here (a missing one is an error).
+fn warning(note: &InputNote) -> String {
+    match note.kind() {
+        InputKind::EpisodesFile => format!("{note}; the reference paths and goals are the file's as it is now"),
+        InputKind::Capture => format!("{note}; the views are rendered from the file as it is now"),
     }
-    Ok(out)
 }
 
-/// Captures opened on demand, by the path run.json lists.
+/// Captures opened on demand, by the path run.json lists, and kept: an episode's views and
+/// floor plan are rendered from its scene's capture.
 struct Captures {
+    reader: InputReader,
     listed: Vec<results::InputFile>,
     open: HashMap<PathBuf, SceneCapture>,
 }
@@ -323,10 +276,13 @@ impl Captures {
         };
         let path = PathBuf::from(&listed.path);
         if !self.open.contains_key(&path) {
-            let capture = SceneCapture::open(&path).map_err(|source| ExportError::Capture { path: path.clone(), key: key.into(), source })?;
-            if capture.digest() != listed.sha256 {
-                warnings.push(format!("{}: changed since the run (sha256 {}, run.json has {}); the views are rendered from the file as it is now", path.display(), capture.digest(), listed.sha256));
-            }
+            let mut notes = Vec::new();
+            let opened = self.reader.capture(listed, &mut notes).map_err(|source| ExportError::CaptureInput { key: key.into(), source })?;
+            warnings.extend(notes.iter().map(warning));
+            // With IfMissing::Fail a capture that is not there is the error above, not None.
+            let Some(capture) = opened else {
+                return Err(ExportError::NoCapture { run_json: run_json.to_path_buf(), key: key.into(), scene: scene.into() });
+            };
             self.open.insert(path.clone(), capture);
         }
         let capture = &self.open[&path];
@@ -342,33 +298,16 @@ fn finite(p: &Point3) -> bool {
     p.iter().all(|v| v.is_finite())
 }
 
-/// The record's trace, checked: None for agents without one.
-fn trace_of(records: &Path, rec: &EpisodeRecord) -> Result<Option<TraceIn>, ExportError> {
-    if rec.agent.get("steps").is_none() {
-        return Ok(None);
-    }
-    let bad = |reason: String| ExportError::BadRecord { records: records.to_path_buf(), key: rec.key_string(), reason };
-    let trace: TraceIn = serde_json::from_value(rec.agent.clone()).map_err(|e| bad(format!("agent trace: {e}")))?;
-    for (k, s) in trace.steps.iter().enumerate() {
-        let n = s.nodes.len();
-        if !finite(&s.position) || !s.heading.is_finite() || !s.nodes.iter().all(finite) || !s.ghosts.iter().all(|g| finite(&g.position)) {
-            return Err(bad(format!("agent trace step {k}: a position or heading is not finite")));
-        }
-        if let Some(&(a, b, _)) = s.edges.iter().find(|&&(a, b, _)| a >= n || b >= n) {
-            return Err(bad(format!("agent trace step {k}: edge [{a}, {b}] names a node that does not exist (the step has {n})")));
-        }
-        if let Some(g) = s.ghosts.iter().find(|g| g.fronts.iter().any(|&f| f >= n)) {
-            return Err(bad(format!("agent trace step {k}: ghost {} has a front node that does not exist (the step has {n})", g.id)));
-        }
-    }
-    Ok(Some(trace))
+/// The record's trace, checked (`EpisodeTrace::read`): None for agents without one.
+fn trace_of(records: &Path, rec: &EpisodeRecord) -> Result<Option<EpisodeTrace>, ExportError> {
+    EpisodeTrace::read(&rec.agent).map_err(|source| ExportError::Trace { records: records.to_path_buf(), key: rec.key_string(), source })
 }
 
-fn graph_update(t: u64, s: &StepIn) -> SceneUpdate {
+fn graph_update(t: u64, s: &StepTrace) -> SceneUpdate {
     let mut entities = Vec::new();
     let mut nodes = entity(t, "nodes");
     nodes.spheres = spheres(&s.nodes, 0.3, NODE_COLOR);
-    if let Some(cur) = s.node.and_then(|c| s.nodes.get(c)) {
+    if let Some(cur) = s.nodes.get(s.node) {
         nodes.spheres.extend(spheres(&[*cur], 0.45, CURRENT_COLOR));
     }
     entities.push(nodes);
@@ -385,11 +324,11 @@ fn graph_update(t: u64, s: &StepIn) -> SceneUpdate {
     entities.push(edges);
     let mut goal = entity(t, "chosen");
     match &s.goal {
-        Some(GoalIn::Ghost { id, position }) => {
+        Some(GoalTrace::Ghost { id, position, .. }) => {
             goal.spheres = spheres(&[*position], 0.5, CHOSEN_COLOR);
             goal.metadata.push(foxglove::messages::KeyValuePair { key: "ghost".into(), value: id.to_string() });
         }
-        Some(GoalIn::Stop { node, position }) => {
+        Some(GoalTrace::Stop { node, position, .. }) => {
             goal.cylinders.push(CylinderPrimitive { pose: Some(foxglove_pose(lifted(*position, 0.5), UPRIGHT)), size: Some(Vector3 { x: 0.5, y: 0.5, z: 1.0 }), bottom_scale: 1.0, top_scale: 1.0, color: Some(CHOSEN_COLOR) });
             goal.metadata.push(foxglove::messages::KeyValuePair { key: "stop_at_node".into(), value: node.to_string() });
         }
@@ -421,7 +360,7 @@ fn episode_markers(t: u64, ep: &Episode, rec: &EpisodeRecord) -> SceneUpdate {
 }
 
 /// The trajectory point each planning step planned from: the actions of the steps before it.
-fn step_points(trace: &TraceIn, points: usize) -> Vec<usize> {
+fn step_points(trace: &EpisodeTrace, points: usize) -> Vec<usize> {
     let mut at = 0usize;
     trace
         .steps
@@ -453,8 +392,12 @@ pub fn export_run(dir: &Path, out: Option<&Path>, options: ExportOptions) -> Res
     if kept.is_empty() {
         return Err(ExportError::NoEpisodes { path: records_path });
     }
-    let episodes = read_episodes(&run_json, &manifest.identity, &mut report.warnings)?;
-    let mut captures = Captures { listed: manifest.identity.captures.clone(), open: HashMap::new() };
+    // Missing inputs are errors: the file would lack what it is for.
+    let reader = InputReader::new(&run_json, IfMissing::Fail);
+    let mut notes = Vec::new();
+    let episodes = reader.episodes(&manifest.identity.episodes_files, &mut notes)?;
+    report.warnings.extend(notes.iter().map(warning));
+    let mut captures = Captures { reader, listed: manifest.identity.captures.clone(), open: HashMap::new() };
     let bucket_deg = heading_bucket_deg(&manifest.config);
     let path = out.map(Path::to_path_buf).unwrap_or_else(|| dir.join(DEFAULT_FILE));
     let mut o = Out { mcap: McapOut::create(&path, PROFILE, false).map_err(ExportError::Write)?, counts: BTreeMap::new() };
@@ -477,7 +420,7 @@ struct Ctx<'a> {
     run_json: &'a Path,
     records_path: &'a Path,
     path: &'a Path,
-    episodes: &'a Episodes,
+    episodes: &'a RunEpisodes,
     bucket_deg: f64,
     options: ExportOptions,
 }
@@ -504,10 +447,9 @@ fn write_all(o: &mut Out, ctx: &Ctx, manifest: &results::RunManifest, kept: &[&E
         let key = rec.key_string();
         let bad = |reason: String| ExportError::BadRecord { records: records_path.to_path_buf(), key: key.clone(), reason };
         let (ep, file) = episodes
-            .by_key
             .get(&rec.key())
-            .ok_or_else(|| ExportError::MissingEpisode { records: records_path.to_path_buf(), key: key.clone(), files: episodes.files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ") })?;
-        let profile = &episodes.profiles[*file];
+            .ok_or_else(|| ExportError::MissingEpisode { records: records_path.to_path_buf(), key: key.clone(), files: episodes.files.iter().map(|f| f.path.display().to_string()).collect::<Vec<_>>().join(", ") })?;
+        let profile = &file.info.profile;
         let n = rec.trajectory.len();
         if rec.headings.len() != n {
             return Err(bad(format!("{} trajectory points but {} headings", n, rec.headings.len())));
@@ -610,8 +552,8 @@ mod tests {
 
     #[test]
     fn planning_steps_start_where_the_previous_ones_ended() {
-        let step = |actions| StepIn { position: [0.0; 3], heading: 0.0, node: None, nodes: vec![], ghosts: vec![], edges: vec![], goal: None, actions };
-        let trace = TraceIn { steps: vec![step(3), step(0), step(5), step(2)] };
+        let step = |actions: usize| serde_json::json!({"position": [0.0, 0.0, 0.0], "heading": 0.0, "actions": actions});
+        let trace = EpisodeTrace::read(&serde_json::json!({"steps": [step(3), step(0), step(5), step(2)]})).unwrap().unwrap();
         assert_eq!(step_points(&trace, 20), vec![0, 3, 3, 8]);
         // clamped to the trajectory
         assert_eq!(step_points(&trace, 4), vec![0, 3, 3, 3]);
@@ -634,7 +576,8 @@ mod tests {
         }))
         .unwrap();
         rec.agent = rec_json;
-        let err = trace_of(Path::new("episodes.jsonl"), &rec).unwrap_err().to_string();
-        assert!(err.contains("episodes.jsonl") && err.contains("d/s/1") && err.contains("edge [0, 3]"), "{err}");
+        let err = trace_of(Path::new("episodes.jsonl"), &rec).unwrap_err();
+        let cause = std::error::Error::source(&err).map(|s| s.to_string()).unwrap_or_default();
+        assert!(err.to_string().contains("episodes.jsonl") && err.to_string().contains("d/s/1") && cause.contains("edge [0, 3]"), "{err}: {cause}");
     }
 }

@@ -1,7 +1,7 @@
 //! `vln report`: the page of a graph agent's run holds a plot per episode over its scene's map
 //! (with the graph), a sortable table and the distributions, and nothing it would fetch; an
 //! unfinished run reports its finished episodes and says so; a comparison can be included;
-//! a folder that is not a run is an error naming the file. And the page in a real browser
+//! a folder that is not a run, or a record with a malformed trace, is an error naming it. And the page in a real browser
 //! (Debian's chromium, headless): it runs its script with no console error, a `#sort=` link
 //! sorts the episode table, and a screenshot shows the plots.
 
@@ -60,12 +60,23 @@ fn a_graph_runs_page_unfinished_runs_comparisons_and_bad_folders() {
     // Unfinished: no summary, and 3 records left.
     let text = std::fs::read_to_string(run.join("episodes.jsonl")).unwrap();
     let kept: String = text.lines().take(3).map(|l| format!("{l}\n")).collect();
-    std::fs::write(run.join("episodes.jsonl"), kept).unwrap();
+    std::fs::write(run.join("episodes.jsonl"), &kept).unwrap();
     std::fs::remove_file(run.join("summary.json")).unwrap();
     let (_, page) = report(&run, &[]);
     assert!(page.contains("id=\"incomplete\""), "the page says the run is incomplete");
     assert!(page.contains(&format!("3 episodes of {n} planned finished")), "{}", &page[page.find("incomplete\">").unwrap()..][..200]);
     assert_eq!(page.matches("<figure class=\"ep\"").count(), 3);
+
+    // A record whose trace names a node its step does not have: an error naming the record,
+    // not a plot with part of the graph.
+    let mut first: serde_json::Value = serde_json::from_str(kept.lines().next().unwrap()).unwrap();
+    let key = format!("{}/{}/{}", first["dataset"].as_str().unwrap(), first["split"].as_str().unwrap(), first["episode_id"].as_str().unwrap());
+    first["agent"]["steps"].as_array_mut().unwrap().last_mut().unwrap()["edges"] = serde_json::json!([[0, 999, 1.0]]);
+    let rest: String = kept.lines().skip(1).map(|l| format!("{l}\n")).collect();
+    std::fs::write(run.join("episodes.jsonl"), format!("{first}\n{rest}")).unwrap();
+    let (code, _, err) = vln(&["report", run.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(err.contains("episodes.jsonl") && err.contains(&key) && err.contains("edge [0, 999]") && !err.contains("panicked"), "{err}");
 
     // Not a run folder: an error naming the file, not a panic.
     let empty = t.path().join("not_a_run");
