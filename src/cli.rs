@@ -468,6 +468,10 @@ pub enum BenchCommand {
         threads: Option<usize>,
         #[arg(long)]
         ort_library: Option<PathBuf>,
+        /// Where the sessions run: cpu, or cuda (ONNX Runtime's CUDA provider, from .venv-gpu
+        /// unless --ort-library says otherwise; `bash scripts/setup.sh --gpu`).
+        #[arg(long, default_value = "cpu", value_parser = ["cpu", "cuda"])]
+        device: String,
     },
 }
 

@@ -78,20 +78,22 @@ pub struct BuildContext {
     pub seed: u64,
     /// `runtime.library`: the libonnxruntime.so to load (None: ORT_DYLIB_PATH, then .venv).
     pub ort_library: Option<std::path::PathBuf>,
+    /// `runtime.device`: where the models' sessions run.
+    pub device: crate::models::Device,
     /// Every model the factory loads is logged here, for the run's record.
     pub models: ModelLog,
 }
 
 impl BuildContext {
     pub fn new(threads: usize, seed: u64) -> Self {
-        BuildContext { threads, workers: threads, seed, ort_library: None, models: ModelLog::default() }
+        BuildContext { threads, workers: threads, seed, ort_library: None, device: Default::default(), models: ModelLog::default() }
     }
 }
 
-/// The models a factory loaded (path, contract, `vln.*` metadata, digest), shared by the
-/// clones of a [`BuildContext`].
+/// The models a factory loaded (path, contract, `vln.*` metadata, digest) and the runtime they
+/// run on, shared by the clones of a [`BuildContext`].
 #[derive(Debug, Clone, Default)]
-pub struct ModelLog(std::sync::Arc<std::sync::Mutex<Vec<crate::results::ModelInfo>>>);
+pub struct ModelLog(std::sync::Arc<std::sync::Mutex<Vec<crate::results::ModelInfo>>>, std::sync::Arc<std::sync::Mutex<Option<crate::results::RuntimeInfo>>>);
 
 impl ModelLog {
     pub fn record(&self, model: &crate::models::Model) {
@@ -108,6 +110,20 @@ impl ModelLog {
         if !v.iter().any(|m| m.path == info.path) {
             v.push(info);
         }
+    }
+
+    /// The runtime a model folder opened (one per process: every folder shares it).
+    pub fn record_runtime(&self, rt: &crate::models::Runtime) {
+        let info = crate::results::RuntimeInfo {
+            device: rt.opts.device.name().into(),
+            execution_provider: rt.opts.device.execution_provider().into(),
+            library: rt.library.display().to_string(),
+        };
+        *self.1.lock().unwrap_or_else(|e| e.into_inner()) = Some(info);
+    }
+
+    pub fn runtime(&self) -> Option<crate::results::RuntimeInfo> {
+        self.1.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
     /// The logged models, sorted by path.

@@ -105,7 +105,7 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
             outln!("| exact / lattice | {:.1}x |", e / l);
         }
         BenchCommand::Eval { configs, threads } => {
-            outln!("| config | agent | episodes | threads | wall s | episodes/s | rows (split: SR, SPL) |\n|---|---|---:|---:|---:|---:|---|");
+            outln!("| config | agent | episodes | threads | models on | wall s | episodes/s | rows (split: SR, SPL) |\n|---|---|---:|---:|---|---:|---:|---|");
             for path in configs {
                 let cfg = vln::run::EvalConfig::load(&path)?;
                 let dir = tempfile_dir()?;
@@ -113,7 +113,8 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 let o = vln::run::eval::run_eval(&cfg, &opts, &vln::run::progress::Silent)?;
                 let s = &o.summary;
                 let rows: Vec<String> = s.rows.iter().map(|r| format!("{} {}{}: {:.1}, {:.1}", r.dataset, r.split, r.language.as_ref().map(|l| format!(" {l}")).unwrap_or_default(), 100.0 * r.summary.sr, 100.0 * r.summary.spl)).collect();
-                outln!("| {} | {} | {} | {} | {:.2} | {:.1} | {} |", path.display(), s.agent, s.episodes_run, s.threads, s.wall_seconds, s.episodes_per_second, rows.join("; "));
+                let on = s.runtime.as_ref().map_or("-", |r| r.execution_provider.as_str());
+                outln!("| {} | {} | {} | {} | {on} | {:.2} | {:.1} | {} |", path.display(), s.agent, s.episodes_run, s.threads, s.wall_seconds, s.episodes_per_second, rows.join("; "));
                 let _ = std::fs::remove_dir_all(&dir);
             }
         }
@@ -130,15 +131,16 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
             let threads = super::init_threads(threads)?;
             geodesic(&episodes, scenes.as_deref(), points, seed, list, threads)?;
         }
-        BenchCommand::Encoders { models, batches, iters, threads, ort_library } => {
-            let mut opts = vln::models::runtime::RuntimeOptions { library: ort_library, ..Default::default() };
+        BenchCommand::Encoders { models, batches, iters, threads, ort_library, device } => {
+            let device = vln::models::Device::parse(&device).unwrap_or_default();
+            let mut opts = vln::models::runtime::RuntimeOptions { library: ort_library, device, ..Default::default() };
             if let Some(t) = threads {
                 opts.threads = t;
             }
             let rows = vln::models::check::bench_encoders(&models, &opts, &vln::agents::registry::contracts(), &batches, iters)?;
-            outln!("| model | batch | intra-op threads | ms/call | ms/view |\n|---|---:|---:|---:|---:|");
+            outln!("| model | batch | execution provider | intra-op threads | ms/call | ms/view |\n|---|---:|---|---:|---:|---:|");
             for r in rows {
-                outln!("| {} | {} | {} | {:.2} | {:.2} |", r.model, r.batch, r.threads, r.ms_per_call, r.ms_per_view);
+                outln!("| {} | {} | {} | {} | {:.2} | {:.2} |", r.model, r.batch, device.execution_provider(), r.threads, r.ms_per_call, r.ms_per_view);
             }
         }
     }

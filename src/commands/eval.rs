@@ -14,8 +14,10 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitStatus> {
     if cfg.output.print_table {
         outln!("{}", run_table(s).markdown());
     }
+    // where the models ran, so a user sees a GPU run used the GPU (summary.json has it too)
+    let on = s.runtime.as_ref().map(|r| format!(", models on {}", r.execution_provider)).unwrap_or_default();
     outln!(
-        "{} episodes in {:.1} s ({:.1} episodes/s, {} threads); results in {}",
+        "{} episodes in {:.1} s ({:.1} episodes/s, {} threads{on}); results in {}",
         s.episodes_run,
         s.wall_seconds,
         s.episodes_per_second,

@@ -7,6 +7,12 @@ pub const INSTALL_HINT: &str = "install it with `bash scripts/setup.sh` (the onn
      carries libonnxruntime.so into .venv), or point `runtime.library` in the config or ORT_DYLIB_PATH at a \
      libonnxruntime.so of version 1.31 or newer";
 
+/// How to get the GPU library (`device = "cuda"`).
+pub const GPU_INSTALL_HINT: &str = "install the onnxruntime-gpu==1.31.1 wheel and the CUDA 13 / cuDNN 9 wheels it \
+     needs into .venv-gpu with `bash scripts/setup.sh --gpu` (device = \"cuda\" loads it from there when \
+     `runtime.library` and ORT_DYLIB_PATH are unset), or point `runtime.library` at \
+     .venv-gpu/lib/python3*/site-packages/onnxruntime/capi; or use device = \"cpu\"";
+
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     #[error("ONNX Runtime library not found (looked at: {}); {INSTALL_HINT}", fmt_paths(.tried))]
@@ -18,8 +24,23 @@ pub enum ModelError {
     #[error("ONNX Runtime is already loaded from {} in this process; cannot switch to {}", .loaded.display(), .requested.display())]
     RuntimeConflict { loaded: PathBuf, requested: PathBuf },
 
-    #[error("device `{device}` is not available: {reason}")]
-    Device { device: String, reason: String },
+    #[error("device = \"cuda\": no onnxruntime-gpu library found (looked at: {}); {GPU_INSTALL_HINT}", fmt_paths(.tried))]
+    GpuRuntimeMissing { tried: Vec<PathBuf> },
+
+    /// The CPU wheel's library (or any build without CUDA) cannot honour device = "cuda".
+    #[error("device = \"cuda\": the ONNX Runtime library at {} has no CUDA execution provider (it is a CPU-only build, such as the onnxruntime wheel in .venv); {GPU_INSTALL_HINT}", .library.display())]
+    NoCudaProvider { library: PathBuf },
+
+    #[error("device = \"cuda\": cannot ask the ONNX Runtime library at {} for its execution providers", .library.display())]
+    CudaUnavailable { library: PathBuf, #[source] source: ort::Error },
+
+    #[error("device = \"cuda\": cannot load the CUDA / cuDNN libraries of the GPU wheel's venv from {}: {reason}; reinstall them with `bash scripts/setup.sh --gpu`", .dir.display())]
+    CudaLibraries { dir: PathBuf, reason: String },
+
+    /// The GPU library is there, but its CUDA provider could not start: ORT's error (the source)
+    /// names what is missing (libcudart / libcublas / libcudnn, the driver's libcuda.so.1, a GPU).
+    #[error("{}: device = \"cuda\": ONNX Runtime's CUDA execution provider failed to start (library {}); it needs an NVIDIA GPU and driver (libcuda.so.1) and the CUDA 13 / cuDNN 9 libraries that `bash scripts/setup.sh --gpu` installs; use device = \"cpu\" on a machine without them", .model.display(), .library.display())]
+    CudaSession { model: PathBuf, library: PathBuf, #[source] source: ort::Error },
 
     #[error("{}: cannot load model: {reason}", .model.display())]
     Load { model: PathBuf, reason: String },

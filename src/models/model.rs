@@ -13,7 +13,7 @@ use ort::value::{TensorElementType, TensorRef, ValueType};
 
 use super::contract::{self, check_value, Bindings, Contract, DType, DeclaredTensor};
 use super::error::{ModelError, Result};
-use super::runtime::Runtime;
+use super::runtime::{Device, Runtime};
 use super::tensor::{Tensor, TensorData};
 
 pub struct Model {
@@ -246,5 +246,15 @@ fn build_session(rt: &Runtime, path: &Path, prepacked: &PrepackedWeights) -> Res
         .map_err(|e| load_err(e.to_string()))?
         .with_prepacked_weights(prepacked)
         .map_err(|e| load_err(e.to_string()))?;
-    b.commit_from_file(path).map_err(|e| load_err(e.to_string()))
+    if rt.opts.device != Device::Cuda {
+        return b.commit_from_file(path).map_err(|e| load_err(e.to_string()));
+    }
+    let cuda_err = |source: ort::Error| ModelError::CudaSession { model: path.into(), library: rt.library.clone(), source };
+    // error_on_failure: without it ort logs the failure and the session runs on the CPU, so a
+    // "GPU" run would report CPU results and speeds. Registering loads the provider library
+    // (a missing libcudart / libcublas / libcuda.so.1 fails here).
+    b = b.with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()]).map_err(|e| cuda_err(e.into()))?;
+    // the provider itself (device, driver, cuDNN) starts when the session is created; a CUDA
+    // failure there is the device's, anything else is the model's as on the CPU
+    b.commit_from_file(path).map_err(|e| if e.message().contains("CUDA") || e.message().contains("cuda") { cuda_err(e) } else { load_err(e.to_string()) })
 }

@@ -1,9 +1,13 @@
 //! Loading ONNX Runtime (`ort` with `load-dynamic`) and sizing its threads.
 //!
 //! The library is the one the onnxruntime PyPI wheel carries. It is looked up in this order:
-//! an explicit path (config `runtime.library`), `ORT_DYLIB_PATH`, then the project's `.venv`.
+//! an explicit path (config `runtime.library`), `ORT_DYLIB_PATH`, then the project's `.venv`
+//! (`.venv-gpu`, the onnxruntime-gpu wheel of `scripts/setup.sh --gpu`, for `device = "cuda"`).
 //! ONNX Runtime allows one environment per process, so the first successful load wins and is
 //! shared by every `Runtime`.
+//!
+//! `device = "cuda"` registers ONNX Runtime's CUDA execution provider on every session with
+//! error-on-failure: a run asked to use the GPU never quietly runs on the CPU.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -27,12 +31,38 @@ impl Device {
             Device::Cuda => "cuda",
         }
     }
+
+    /// The config's spelling (`[runtime] device`); None for anything else.
+    pub fn parse(s: &str) -> Option<Device> {
+        match s {
+            "cpu" => Some(Device::Cpu),
+            "cuda" => Some(Device::Cuda),
+            _ => None,
+        }
+    }
+
+    /// ONNX Runtime's name of the execution provider sessions on this device register.
+    pub fn execution_provider(self) -> &'static str {
+        match self {
+            Device::Cpu => "CPUExecutionProvider",
+            Device::Cuda => "CUDAExecutionProvider",
+        }
+    }
+
+    /// The venv whose wheel the implicit lookup loads: the CPU wheel has no CUDA provider.
+    pub fn venv(self) -> &'static str {
+        match self {
+            Device::Cpu => ".venv",
+            Device::Cuda => ".venv-gpu",
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct RuntimeOptions {
-    /// libonnxruntime.so (or a folder holding it); None: ORT_DYLIB_PATH, then the project .venv.
+    /// libonnxruntime.so (or a folder holding it); None: ORT_DYLIB_PATH, then the project's
+    /// `.venv` (`.venv-gpu` for `Device::Cuda`).
     pub library: Option<PathBuf>,
     /// Total CPU threads for inference, all workers together.
     pub threads: usize,
@@ -85,7 +115,7 @@ impl std::fmt::Debug for Runtime {
 
 impl Runtime {
     pub fn new(opts: RuntimeOptions) -> Result<Runtime> {
-        let path = locate_library(opts.library.as_deref())?;
+        let path = locate_library_for(opts.library.as_deref(), opts.device)?;
         let canon = path.canonicalize().unwrap_or_else(|_| path.clone());
         let mut g = LOADED.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(l) = g.as_ref() {
@@ -105,17 +135,7 @@ impl Runtime {
         }
         let l = g.as_ref().ok_or_else(|| ModelError::Invalid("ONNX Runtime state lost".into()))?;
         if opts.device == Device::Cuda {
-            // ort's `cuda` feature is not enabled in Cargo.toml, and the CPU onnxruntime wheel
-            // has no CUDA provider either: say so instead of silently running on the CPU
-            return Err(ModelError::Device {
-                device: "cuda".into(),
-                reason: format!(
-                    "this vln build has no CUDA execution provider (enable ort's `cuda` feature in \
-                     Cargo.toml and point runtime.library at an onnxruntime-gpu libonnxruntime.so; the \
-                     library at {} is the CPU wheel's); use device = \"cpu\"",
-                    l.path.display()
-                ),
-            });
+            check_cuda_library(&l.path)?;
         }
         Ok(Runtime { env: l.env.clone(), library: l.path.clone(), opts })
     }
@@ -127,6 +147,34 @@ impl Runtime {
         r.opts.workers = workers;
         r
     }
+}
+
+/// Whether the loaded library can run the CUDA provider at all (the CPU wheel cannot), and the
+/// CUDA and cuDNN libraries of the onnxruntime-gpu wheel's venv loaded so that it finds them.
+fn check_cuda_library(library: &Path) -> Result<()> {
+    use ort::ep::ExecutionProvider as _;
+    // GetAvailableProviders lists the providers the library was built with, GPU or not
+    let built_with = ort::ep::CUDA::is_available().map_err(|source| ModelError::CudaUnavailable { library: library.into(), source })?;
+    if !built_with {
+        return Err(ModelError::NoCudaProvider { library: library.into() });
+    }
+    preload_venv_cuda(library)
+}
+
+/// The pip CUDA libraries beside the wheel (`site-packages/nvidia/{cu13,cudnn}/lib`): the
+/// provider library has no rpath to them, so without this only a system-wide CUDA 13 and
+/// cuDNN 9 would do. A library outside a venv is left to the system loader.
+fn preload_venv_cuda(library: &Path) -> Result<()> {
+    static DONE: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
+    let Some(site) = library.parent().and_then(Path::parent).and_then(Path::parent) else { return Ok(()) };
+    let (cuda, cudnn) = (site.join("nvidia/cu13/lib"), site.join("nvidia/cudnn/lib"));
+    if !cuda.is_dir() {
+        return Ok(());
+    }
+    let r = DONE.get_or_init(|| {
+        ort::ep::cuda::preload_dylibs(Some(&cuda), cudnn.is_dir().then_some(cudnn.as_path())).map_err(|e| e.to_string())
+    });
+    r.clone().map_err(|reason| ModelError::CudaLibraries { dir: site.join("nvidia"), reason })
 }
 
 /// The library file inside a folder: the highest `libonnxruntime.so.X.Y.Z`, else `libonnxruntime.so`.
@@ -146,10 +194,10 @@ fn library_in_dir(dir: &Path) -> Option<PathBuf> {
     best.map(|(_, p)| p)
 }
 
-/// `.venv/lib/python3*/site-packages/onnxruntime/capi` under `root`.
-fn venv_capi_dirs(root: &Path) -> Vec<PathBuf> {
+/// `<venv>/lib/python3*/site-packages/onnxruntime/capi` under `root`.
+fn venv_capi_dirs(root: &Path, venv: &str) -> Vec<PathBuf> {
     let mut out = Vec::new();
-    let lib = root.join(".venv").join("lib");
+    let lib = root.join(venv).join("lib");
     if let Ok(rd) = std::fs::read_dir(&lib) {
         for e in rd.flatten() {
             if e.file_name().to_string_lossy().starts_with("python") {
@@ -161,8 +209,18 @@ fn venv_capi_dirs(root: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// Where the library is, following the documented order; an error lists what was tried.
+/// Where the CPU library is, following the documented order; an error lists what was tried.
 pub fn locate_library(explicit: Option<&Path>) -> Result<PathBuf> {
+    locate_library_for(explicit, Device::Cpu)
+}
+
+/// Where the library for `device` is: as [`locate_library`], with `.venv-gpu` in place of
+/// `.venv` for CUDA (an explicit path or ORT_DYLIB_PATH is used as given, for either).
+pub fn locate_library_for(explicit: Option<&Path>, device: Device) -> Result<PathBuf> {
+    let missing = |tried: Vec<PathBuf>| match device {
+        Device::Cpu => ModelError::RuntimeMissing { tried },
+        Device::Cuda => ModelError::GpuRuntimeMissing { tried },
+    };
     let mut tried = Vec::new();
     let consider = |p: PathBuf, tried: &mut Vec<PathBuf>| -> Option<PathBuf> {
         if p.is_dir() {
@@ -177,10 +235,10 @@ pub fn locate_library(explicit: Option<&Path>) -> Result<PathBuf> {
     };
     if let Some(p) = explicit {
         // an explicit choice never falls back to another library
-        return consider(p.to_path_buf(), &mut tried).ok_or(ModelError::RuntimeMissing { tried });
+        return consider(p.to_path_buf(), &mut tried).ok_or_else(|| missing(tried));
     }
     if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|s| !s.is_empty()) {
-        return consider(PathBuf::from(p), &mut tried).ok_or(ModelError::RuntimeMissing { tried });
+        return consider(PathBuf::from(p), &mut tried).ok_or_else(|| missing(tried));
     }
     let mut roots: Vec<PathBuf> = Vec::new();
     if let Ok(cwd) = std::env::current_dir() {
@@ -190,23 +248,29 @@ pub fn locate_library(explicit: Option<&Path>) -> Result<PathBuf> {
         roots.extend(exe.ancestors().skip(1).map(Path::to_path_buf));
     }
     roots.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    find_in_venvs(&roots, device.venv(), tried).map_err(missing)
+}
+
+/// The first `<root>/<venv>/.../onnxruntime/capi` library among `roots`, or what was tried.
+fn find_in_venvs(roots: &[PathBuf], venv: &str, mut tried: Vec<PathBuf>) -> std::result::Result<PathBuf, Vec<PathBuf>> {
     for root in roots {
-        if !root.join(".venv").is_dir() {
+        if !root.join(venv).is_dir() {
             continue;
         }
-        for dir in venv_capi_dirs(&root) {
-            if let Some(f) = consider(dir, &mut tried) {
+        for dir in venv_capi_dirs(root, venv) {
+            if let Some(f) = library_in_dir(&dir) {
                 return Ok(f);
             }
+            tried.push(dir);
         }
         if tried.is_empty() {
-            tried.push(root.join(".venv/lib/python3.*/site-packages/onnxruntime/capi"));
+            tried.push(root.join(venv).join("lib/python3.*/site-packages/onnxruntime/capi"));
         }
     }
     if tried.is_empty() {
-        tried.push(PathBuf::from(".venv/lib/python3.*/site-packages/onnxruntime/capi"));
+        tried.push(PathBuf::from(venv).join("lib/python3.*/site-packages/onnxruntime/capi"));
     }
-    Err(ModelError::RuntimeMissing { tried })
+    Err(tried)
 }
 
 #[cfg(test)]
@@ -242,5 +306,31 @@ mod tests {
         }
         assert_eq!(library_in_dir(&d).unwrap().file_name().unwrap(), "libonnxruntime.so.1.31.1");
         std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn cuda_looks_in_the_gpu_venv_only() {
+        let root = std::env::temp_dir().join(format!("vln-ortvenv-{}", std::process::id()));
+        let capi = |venv: &str| root.join(venv).join("lib/python3.11/site-packages/onnxruntime/capi");
+        std::fs::create_dir_all(capi(".venv")).unwrap();
+        std::fs::write(capi(".venv").join("libonnxruntime.so.1.31.1"), b"").unwrap();
+        // only the CPU wheel: a CUDA lookup does not take it (it has no CUDA provider)
+        let tried = find_in_venvs(std::slice::from_ref(&root), Device::Cuda.venv(), Vec::new()).unwrap_err();
+        assert!(tried.iter().all(|p| p.to_string_lossy().contains(".venv-gpu/")), "{tried:?}");
+        std::fs::create_dir_all(capi(".venv-gpu")).unwrap();
+        std::fs::write(capi(".venv-gpu").join("libonnxruntime.so.1.31.1"), b"").unwrap();
+        let got = find_in_venvs(std::slice::from_ref(&root), Device::Cuda.venv(), Vec::new()).unwrap();
+        assert_eq!(got, capi(".venv-gpu").join("libonnxruntime.so.1.31.1"));
+        let got = find_in_venvs(std::slice::from_ref(&root), Device::Cpu.venv(), Vec::new()).unwrap();
+        assert_eq!(got, capi(".venv").join("libonnxruntime.so.1.31.1"));
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    #[test]
+    fn a_missing_gpu_library_says_how_to_install_it() {
+        let msg = locate_library_for(Some(Path::new("/nonexistent/capi")), Device::Cuda).unwrap_err().to_string();
+        assert!(msg.contains("setup.sh --gpu") && msg.contains("/nonexistent/capi"), "{msg}");
+        assert_eq!(Device::parse("cuda"), Some(Device::Cuda));
+        assert_eq!(Device::parse("gpu"), None);
     }
 }

@@ -183,6 +183,7 @@ mod tests {
             format_version: FormatVersion::CURRENT,
             config_hash: "h".into(),
             models: vec![],
+            runtime: None,
             episodes_total: 1,
             name: "v".into(),
             agent: "random".into(),

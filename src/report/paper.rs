@@ -681,6 +681,7 @@ mod tests {
             format_version: FormatVersion::CURRENT,
             config_hash: "h".into(),
             models,
+            runtime: None,
             episodes_total: 10,
             name: "t".into(),
             agent: agent.into(),

@@ -52,6 +52,18 @@ pub struct ModelInfo {
     pub variant: String,
 }
 
+/// The ONNX Runtime a run's models ran on: what a user checks to see that the GPU was used.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct RuntimeInfo {
+    /// `[runtime] device`: "cpu" or "cuda".
+    pub device: String,
+    /// The provider every session registered ("CPUExecutionProvider", "CUDAExecutionProvider";
+    /// CUDA is registered with error-on-failure, so a run that has it did not fall back).
+    pub execution_provider: String,
+    /// The libonnxruntime.so loaded.
+    pub library: String,
+}
+
 /// Everything that decides a run's per-episode results. Two runs with equal identities give
 /// equal records; `--resume` requires it, and its hash stamps every record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -234,6 +246,9 @@ pub struct RunSummary {
     pub data_sources: Vec<String>,
     /// The models the agent loaded (empty for the reference agents).
     pub models: Vec<ModelInfo>,
+    /// Where the models ran; absent when the agent loaded none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub runtime: Option<RuntimeInfo>,
     pub rows: Vec<SummaryRow>,
     /// Episodes this invocation ran (a resumed run counts only the new ones).
     pub episodes_run: usize,

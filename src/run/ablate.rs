@@ -276,6 +276,7 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
         let cfg = cfg.with_overrides(opts.threads, None, opts.limit).map_err(variant_err)?;
         let mut ctx = agents::BuildContext::new(cfg.threads(), cfg.seed);
         ctx.ort_library = cfg.runtime.library.clone();
+        ctx.device = cfg.device();
         agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx)
             .map_err(|e| AblateError::VariantAgent { config: source.to_path_buf(), variant: v.name.clone(), source: e })?;
     }

@@ -1,6 +1,7 @@
 //! The TOML config of an evaluation run. Unknown keys are errors that name the key.
 
 use crate::metrics::{Convention, Scoring, SplReference};
+use crate::models::Device;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -146,7 +147,8 @@ pub struct RuntimeConfig {
     /// libonnxruntime.so (or a folder holding it); absent: ORT_DYLIB_PATH, then the project's .venv.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub library: Option<PathBuf>,
-    /// "cpu" (the default). "cuda" is not available yet (see docs/models.md).
+    /// "cpu" (the default) or "cuda": ONNX Runtime's CUDA execution provider, from the
+    /// onnxruntime-gpu wheel of `scripts/setup.sh --gpu` (see docs/models.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub device: Option<String>,
 }
@@ -221,10 +223,8 @@ impl EvalConfig {
             }
         }
         resolve_threads(cfg.runtime.threads).map_err(|e| invalid(format!("[runtime] threads: {e}")))?;
-        match cfg.runtime.device.as_deref() {
-            None | Some("cpu") => {}
-            Some("cuda") => return Err(invalid("[runtime] device = \"cuda\" is not available yet: this vln runs ONNX Runtime's CPU provider only (GPU execution is planned; see docs/models.md)".into())),
-            Some(other) => return Err(invalid(format!("[runtime] device `{other}`: expected \"cpu\""))),
+        if let Some(d) = cfg.runtime.device.as_deref().filter(|d| Device::parse(d).is_none()) {
+            return Err(invalid(format!("[runtime] device `{d}`: expected \"cpu\" or \"cuda\"")));
         }
         if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {
             return Err(invalid("name must be a non-empty file name".into()));
@@ -254,6 +254,11 @@ impl EvalConfig {
             success_distance: self.metrics.success_distance,
             spl_reference: self.metrics.spl_reference,
         }
+    }
+
+    /// `[runtime] device` (checked when the config was parsed; absent: the CPU).
+    pub fn device(&self) -> Device {
+        self.runtime.device.as_deref().and_then(Device::parse).unwrap_or_default()
     }
 
     /// The config's thread count resolved (0 = all cores; it was checked when parsed).

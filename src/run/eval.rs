@@ -233,6 +233,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     let threads = cfg.threads();
     let mut ctx = BuildContext::new(threads, cfg.seed);
     ctx.ort_library = cfg.runtime.library.clone();
+    ctx.device = cfg.device();
     let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|source| EvalError::AgentConfig { config: cfg.path.clone(), source })?;
 
     let mut sets = Vec::new();
@@ -299,6 +300,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
         episodes_files: cfg.episodes.files.iter().map(|p| p.display().to_string()).collect(),
         data_sources: sets.iter().map(|(_, s, _)| s.info.source.clone()).collect(),
         models: folder.manifest.identity.models.clone(),
+        runtime: ctx.models.runtime(),
         rows: results::summarize(&records, cfg.seed, cfg.metrics.bootstrap_resamples),
         episodes_run: todo.len(),
         episodes_total: records.len(),

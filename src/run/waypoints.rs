@@ -255,6 +255,7 @@ pub fn run_waypoints(cfg: &EvalConfig, opts: &WaypointsOptions) -> Result<(PathB
     let threads = cfg.threads();
     let mut ctx = BuildContext::new(threads, cfg.seed);
     ctx.ort_library = cfg.runtime.library.clone();
+    ctx.device = cfg.device();
     let pred = Predictor::build(cfg, &ctx)?;
     let mut sets = Vec::new();
     for file in &cfg.episodes.files {

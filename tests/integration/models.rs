@@ -183,9 +183,13 @@ fn missing_runtime_and_cuda_are_clear_errors() {
     let msg = Runtime::new(opts).unwrap_err().to_string();
     assert!(msg.contains("/nonexistent/libonnxruntime.so") && msg.contains("bash scripts/setup.sh"), "{msg}");
     python();
-    let opts = RuntimeOptions { device: vln::models::Device::Cuda, ..RuntimeOptions::with_threads(1, 1) };
-    let msg = Runtime::new(opts).unwrap_err().to_string();
-    assert!(msg.contains("cuda") && msg.contains("device = \"cpu\""), "{msg}");
+    // the CPU wheel's library has no CUDA provider: refused, never a silent CPU run
+    let cpu = vln::models::locate_library(None).expect("ONNX Runtime in .venv (bash scripts/setup.sh)");
+    let opts = RuntimeOptions { library: Some(cpu), device: vln::models::Device::Cuda, ..RuntimeOptions::with_threads(1, 1) };
+    let e = Runtime::new(opts).unwrap_err();
+    assert!(matches!(e, ModelError::NoCudaProvider { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(msg.contains("no CUDA execution provider") && msg.contains("setup.sh --gpu") && msg.contains("device = \"cpu\""), "{msg}");
 }
 
 fn view(seed: u64) -> Vec<u8> {

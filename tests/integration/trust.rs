@@ -364,9 +364,23 @@ fn config_settings_that_were_ignored_are_honoured() {
     let cfg = write_eval_config(t.path(), "lib", &tiny_files(), &agent, "[runtime]\nlibrary = \"/nonexistent/libonnxruntime.so\"\n");
     let err = vln_fails(&["eval", "--config", cfg.to_str().unwrap(), "-q"], BAD_INPUT);
     assert!(err.contains("/nonexistent/libonnxruntime.so"), "{err}");
-    let cfg = eval_config(t.path(), "gpu", "oracle", "[runtime]\ndevice = \"cuda\"\n");
+    let cfg = eval_config(t.path(), "gpu", "oracle", "[runtime]\ndevice = \"gpu\"\n");
     let err = vln_fails(&["eval", "--config", cfg.to_str().unwrap(), "-q"], BAD_INPUT);
-    assert!(err.contains("not available yet"), "{err}");
+    assert!(err.contains("device `gpu`") && err.contains("\"cuda\""), "{err}");
+}
+
+#[test]
+fn cuda_with_the_cpu_wheel_says_the_provider_is_missing() {
+    // The CPU wheel's library, named explicitly: what a machine without `setup.sh --gpu` has.
+    let cpu = vln::models::locate_library(None).expect("ONNX Runtime in .venv (bash scripts/setup.sh)");
+    let t = tempfile::tempdir().unwrap();
+    let agent = format!("name = \"etpnav\"\nmodels = \"{}\"", test_models().join("tiny").display());
+    let runtime = format!("[runtime]\ndevice = \"cuda\"\nlibrary = \"{}\"\n", cpu.display());
+    let cfg = write_eval_config(t.path(), "cuda", &tiny_files(), &agent, &runtime);
+    let err = vln_fails(&["eval", "--config", cfg.to_str().unwrap(), "-q"], BAD_INPUT);
+    assert!(err.contains("no CUDA execution provider") && err.contains("setup.sh --gpu") && err.contains(&cpu.canonicalize().unwrap().display().to_string()), "{err}");
+    // nothing ran: no run folder was made
+    assert!(!t.path().join("runs").exists() || std::fs::read_dir(t.path().join("runs")).unwrap().next().is_none(), "{err}");
 }
 
 #[test]

@@ -20,7 +20,8 @@ impl ModelDir {
         if !dir.is_dir() {
             return Err(opt_err("models", format!("{} is not a folder (build it with `.venv/bin/python scripts/build_models.py --size tiny|synthetic|reference`)", dir.display())));
         }
-        let runtime = Runtime::new(RuntimeOptions { library: ctx.ort_library.clone(), threads: ctx.threads.max(1), workers: ctx.workers.max(1), device: Default::default() }).map_err(model_err)?;
+        let runtime = Runtime::new(RuntimeOptions { library: ctx.ort_library.clone(), threads: ctx.threads.max(1), workers: ctx.workers.max(1), device: ctx.device }).map_err(model_err)?;
+        ctx.models.record_runtime(&runtime);
         Ok(ModelDir { dir: dir.to_path_buf(), runtime, log: ctx.models.clone() })
     }
 
