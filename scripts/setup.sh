@@ -8,6 +8,7 @@
 #   bash scripts/setup.sh                      # everything the main run and the tests need
 #   VLN_REFERENCE_MODELS=1 bash scripts/setup.sh   # also the full-size models (~2 GB, benchmarks)
 #   bash scripts/setup.sh --torch              # also .venv-torch (checkpoint export and its test)
+#   bash scripts/setup.sh --gpu                # also .venv-gpu (onnxruntime-gpu, for device = "cuda")
 #   bash scripts/setup.sh --browser            # also Debian's chromium (the `vln report` browser test)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -57,6 +58,30 @@ if [[ " $* " == *" --torch "* ]]; then
     cp scripts/requirements-torch.txt .venv-torch/.requirements
   fi
   .venv-torch/bin/python -c 'import torch, transformers; print("torch", torch.__version__, "transformers", transformers.__version__)'
+fi
+
+# Opt-in: .venv-gpu for `[runtime] device = "cuda"`: the onnxruntime-gpu wheel of the same
+# version as the CPU wheel in scripts/requirements.txt (the CPU wheel has no CUDA provider),
+# with its `cuda` and `cudnn` extras, the CUDA 13 runtime, cuBLAS, cuFFT, cuRAND, NVRTC and
+# cuDNN 9 wheels (vln loads them from here, so only the NVIDIA driver has to be on the machine).
+# Its own venv, never .venv: both wheels install the same `onnxruntime` package. About 2.4 GB
+# (the onnxruntime-gpu wheel 256 MB, the cuDNN and cuBLAS wheels 500 and 444 MB); no GPU is
+# needed to install it.
+if [[ " $* " == *" --gpu "* ]]; then
+  step "GPU venv (.venv-gpu)"
+  ort_version=$(sed -n 's/^onnxruntime==\([0-9.]*\).*/\1/p' scripts/requirements.txt)
+  [ -n "$ort_version" ] || { echo "scripts/requirements.txt pins no onnxruntime version" >&2; exit 1; }
+  gpu_req="onnxruntime-gpu[cuda,cudnn]==$ort_version"
+  if [ ! -x .venv-gpu/bin/python ]; then
+    python3 -m venv .venv-gpu
+  fi
+  if [ "$(cat .venv-gpu/.requirements 2>/dev/null)" != "$gpu_req" ]; then
+    .venv-gpu/bin/pip install --quiet --disable-pip-version-check "$gpu_req"
+    echo "$gpu_req" > .venv-gpu/.requirements
+  fi
+  # the providers the library was built with (CUDA is listed without a GPU, too)
+  .venv-gpu/bin/python -c 'import onnxruntime as o; print("onnxruntime-gpu", o.__version__, o.get_available_providers())'
+  ls -d .venv-gpu/lib/python3*/site-packages/onnxruntime/capi
 fi
 
 # Opt-in: Debian's chromium for tests/integration/report.rs, which opens a `vln report` page
