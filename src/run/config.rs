@@ -349,13 +349,17 @@ name = "oracle"
     }
 
     #[test]
-    fn runtime_library_is_read_and_cuda_is_not_yet() {
+    fn runtime_library_and_device_are_read() {
         let text = MINIMAL.replace("[agent]", "[runtime]\nlibrary = \"/opt/ort/libonnxruntime.so\"\n[agent]");
         let c = EvalConfig::parse(&text, Path::new("t.toml")).unwrap();
         assert_eq!(c.runtime.library.as_deref(), Some(Path::new("/opt/ort/libonnxruntime.so")));
+        assert_eq!(c.device(), Device::Cpu);
+        // whether the GPU can be used is the runtime's question (it needs the library), not the config's
         let text = MINIMAL.replace("[agent]", "[runtime]\ndevice = \"cuda\"\n[agent]");
+        assert_eq!(EvalConfig::parse(&text, Path::new("t.toml")).unwrap().device(), Device::Cuda);
+        let text = MINIMAL.replace("[agent]", "[runtime]\ndevice = \"gpu\"\n[agent]");
         let e = EvalConfig::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
-        assert!(e.contains("cuda") && e.contains("not available yet"), "{e}");
+        assert!(e.contains("device `gpu`") && e.contains("\"cuda\""), "{e}");
     }
 
     #[test]
