@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU check of `[runtime] device = "cuda"` (README "GPU"): one short run on a machine with
 # an NVIDIA GPU. It builds nothing and downloads nothing. It needs:
-#   - target/release/vln (built elsewhere: `cargo build --release`),
+#   - target/release/vln (built elsewhere: `cargo build --release`; or VLN=path),
 #   - the onnxruntime-gpu wheel and its CUDA 13 / cuDNN 9 wheels in .venv-gpu
 #     (`bash scripts/setup.sh --gpu`, about 2.4 GB), or ORT_DYLIB_PATH at an onnxruntime-gpu
 #     `capi` folder whose CUDA libraries the system loader finds,
@@ -17,7 +17,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-VLN=./target/release/vln
+VLN=${VLN:-./target/release/vln}   # a stripped copy will do (strip -o ...): 16 MB instead of 115
 LIMIT=${LIMIT:-10}
 THREADS=${THREADS:-$(nproc)}
 DEVICES=${DEVICES:-"cuda cpu"}
