@@ -23,8 +23,10 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitStatus> {
         outln!("{}", run_table(s).markdown());
     }
     let shard = args.shard.map(|s| format!(" of shard {s}")).unwrap_or_default();
+    // where the models ran, so a user sees a GPU run used the GPU (summary.json has it too)
+    let on = s.runtime.as_ref().map(|r| format!(", models on {}", r.execution_provider)).unwrap_or_default();
     outln!(
-        "{} episodes{shard} in {:.1} s ({:.1} episodes/s, {} threads); results in {}",
+        "{} episodes{shard} in {:.1} s ({:.1} episodes/s, {} threads{on}); results in {}",
         s.episodes_run,
         s.wall_seconds,
         s.episodes_per_second,

@@ -273,6 +273,7 @@ pub fn run_summary(cfg: &EvalConfig, manifest: &RunManifest, sets: &[(PathBuf, E
         episodes_per_second: 0.0,
         agent_stats,
         vln_version: env!("CARGO_PKG_VERSION").into(),
+        runtime: None,
         shard: manifest.shard,
         merged_from: Vec::new(),
     }
@@ -289,6 +290,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     let mut ctx = BuildContext::new(threads, cfg.seed);
     ctx.ort_library = cfg.runtime.library.clone();
     ctx.feature_store = cfg.runtime.feature_store.as_deref().map(FeatureStore::open).transpose()?.map(std::sync::Arc::new);
+    ctx.device = cfg.device();
     let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|source| EvalError::AgentConfig { config: cfg.path.clone(), source })?;
 
     let mut sets = Vec::new();
@@ -347,6 +349,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     let wall = started.elapsed().as_secs_f64();
     let mut summary = run_summary(&cfg, &folder.manifest, &sets, &records, factory.name(), factory.stats());
     summary.threads = threads;
+    summary.runtime = ctx.models.runtime();
     summary.episodes_run = todo.len();
     summary.wall_seconds = wall;
     summary.episodes_per_second = todo.len() as f64 / wall.max(1e-9);

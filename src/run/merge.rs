@@ -169,6 +169,7 @@ pub fn merge_runs(dirs: &[PathBuf], out: Option<&Path>) -> Result<RunOutcome, Me
     let mut summary = run_summary(&cfg, &folder.manifest, &sets, &records, &first.summary.agent, agent_stats);
     let wall: f64 = shards.iter().map(|s| s.summary.wall_seconds).sum();
     summary.threads = first.summary.threads;
+    summary.runtime = first.summary.runtime.clone();
     summary.wall_seconds = wall;
     summary.episodes_per_second = records.len() as f64 / wall.max(1e-9);
     let mut from: Vec<&ShardRun> = by_index.into_values().collect();
