@@ -6,7 +6,7 @@ use std::fmt;
 
 /// The version this vln writes. 1.1 added a velocity episode's `velocity_commands` to the
 /// records and the `paper_metrics` / `table_notes` keys of a summary's `agent_stats`; 1.2 the
-/// `shard` of run.json and summary.json and a merged summary's `merged_from`.
+/// `shard` of run.json and summary.json, a merged summary's `merged_from` and a summary's `runtime`.
 pub const FORMAT_MAJOR: u32 = 1;
 pub const FORMAT_MINOR: u32 = 2;
 
