@@ -84,11 +84,20 @@ pub struct BuildContext {
     pub models: ModelLog,
     /// `runtime.feature_store`: frozen encoders' features of lattice views kept across runs.
     pub feature_store: Option<std::sync::Arc<crate::models::FeatureStore>>,
+    /// `runtime.feature_cache_mb` in bytes: the in-memory feature cache's budget (None: none).
+    pub feature_cache_bytes: Option<u64>,
+}
+
+impl BuildContext {
+    /// A feature cache as the run's runtime settings want it (store, budget).
+    pub fn feature_cache(&self, enabled: bool) -> crate::models::FeatureCache {
+        crate::models::FeatureCache::new(enabled).with_store(self.feature_store.clone()).with_budget(self.feature_cache_bytes)
+    }
 }
 
 impl BuildContext {
     pub fn new(threads: usize, seed: u64) -> Self {
-        BuildContext { threads, workers: threads, seed, ort_library: None, device: Default::default(), models: ModelLog::default(), feature_store: None }
+        BuildContext { threads, workers: threads, seed, ort_library: None, device: Default::default(), models: ModelLog::default(), feature_store: None, feature_cache_bytes: None }
     }
 }
 

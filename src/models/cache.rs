@@ -5,12 +5,16 @@
 //! With a [`FeatureStore`] (`[runtime] feature_store`), a key the run has not seen is looked up
 //! on disk before it is encoded, and what is encoded is written there for later runs.
 //!
+//! A byte budget bounds the entries held: past it the oldest are dropped (first in, first out)
+//! and encoded or read from the store again when asked for. A feature does not depend on when
+//! or in which batch it was encoded, so the budget changes speed, never results.
+//!
 //! Sharded `Mutex<HashMap>` of slots. The first thread to miss a key owns its slot and encodes
 //! it (all of one call's misses in one batched model call); a thread that finds a pending slot
 //! waits for it, after encoding its own misses, so two threads can never wait on each other.
 
 use std::collections::hash_map::DefaultHasher;
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::hash::{Hash, Hasher};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -77,6 +81,9 @@ pub struct CacheStats {
     pub batches: u64,
     pub batched_views: u64,
     pub max_batch: u64,
+    /// Bytes of the features held now, and the entries dropped to stay within the budget.
+    pub bytes: u64,
+    pub evictions: u64,
 }
 
 impl CacheStats {
@@ -99,6 +106,18 @@ pub struct FeatureCache {
     batches: AtomicU64,
     batched_views: AtomicU64,
     max_batch: AtomicU64,
+    /// Most bytes of features held (u64::MAX: no limit), the bytes held, and the ready keys
+    /// in the order they became ready (what eviction drops first).
+    budget: u64,
+    bytes: AtomicU64,
+    evictions: AtomicU64,
+    order: Mutex<VecDeque<(FeatureKey, u64)>>,
+}
+
+/// What an entry costs: its floats and the key and slot around them.
+fn entry_bytes(f: &Tensor) -> u64 {
+    const OVERHEAD: u64 = 160;
+    4 * f.len() as u64 + OVERHEAD
 }
 
 impl Default for FeatureCache {
@@ -120,6 +139,36 @@ impl FeatureCache {
             batches: AtomicU64::new(0),
             batched_views: AtomicU64::new(0),
             max_batch: AtomicU64::new(0),
+            budget: u64::MAX,
+            bytes: AtomicU64::new(0),
+            evictions: AtomicU64::new(0),
+            order: Mutex::new(VecDeque::new()),
+        }
+    }
+
+    /// Hold at most `bytes` of features (None: no limit).
+    pub fn with_budget(mut self, bytes: Option<u64>) -> Self {
+        self.budget = bytes.unwrap_or(u64::MAX);
+        self
+    }
+
+    /// Mark a slot ready, account for it, and drop the oldest entries past the budget.
+    fn ready(&self, key: &FeatureKey, slot: &Slot, f: Tensor) {
+        let size = entry_bytes(&f);
+        slot.set(State::Ready(Arc::new(f)));
+        if self.budget == u64::MAX {
+            self.bytes.fetch_add(size, Ordering::Relaxed);
+            return;
+        }
+        let mut order = self.order.lock().unwrap_or_else(|e| e.into_inner());
+        order.push_back((key.clone(), size));
+        let mut held = self.bytes.fetch_add(size, Ordering::Relaxed) + size;
+        while held > self.budget {
+            let Some((old, old_size)) = order.pop_front() else { break };
+            // a waiter holding the slot's Arc still gets its feature; later calls recompute it
+            self.shard(&old).lock().unwrap_or_else(|e| e.into_inner()).remove(&old);
+            held = self.bytes.fetch_sub(old_size, Ordering::Relaxed) - old_size;
+            self.evictions.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -149,6 +198,7 @@ impl FeatureCache {
         let c = self.stats();
         let mut v = serde_json::json!({
             "enabled": self.enabled, "hits": c.hits, "misses": c.misses, "entries": c.entries, "hit_rate": c.hit_rate(),
+            "bytes": c.bytes, "evictions": c.evictions, "budget_bytes": (self.budget != u64::MAX).then_some(self.budget),
             "encoder_batches": c.batches, "mean_batch": if c.batches == 0 { 0.0 } else { c.batched_views as f64 / c.batches as f64 }, "max_batch": c.max_batch,
         });
         if let Some(s) = &self.store {
@@ -177,6 +227,8 @@ impl FeatureCache {
             batches: self.batches.load(Ordering::Relaxed),
             batched_views: self.batched_views.load(Ordering::Relaxed),
             max_batch: self.max_batch.load(Ordering::Relaxed),
+            bytes: self.bytes.load(Ordering::Relaxed),
+            evictions: self.evictions.load(Ordering::Relaxed),
         }
     }
 
@@ -184,6 +236,8 @@ impl FeatureCache {
         for s in &self.shards {
             s.lock().unwrap_or_else(|e| e.into_inner()).clear();
         }
+        self.order.lock().unwrap_or_else(|e| e.into_inner()).clear();
+        self.bytes.store(0, Ordering::Relaxed);
     }
 
     /// Features for `keys`, in order. `compute` gets the keys that must be encoded (each once,
@@ -241,7 +295,7 @@ impl FeatureCache {
         if let Some((store, ns)) = store {
             owned.retain(|(k, slot)| match store.get(ns, k.node, k.heading) {
                 Some(f) => {
-                    slot.set(State::Ready(Arc::new(f)));
+                    self.ready(k, slot, f);
                     false
                 }
                 None => true,
@@ -257,7 +311,7 @@ impl FeatureCache {
                         if let Some((store, ns)) = store {
                             store.put(ns, k.node, k.heading, &f);
                         }
-                        slot.set(State::Ready(Arc::new(f)));
+                        self.ready(k, slot, f);
                     }
                 }
                 Err(e) => {
@@ -394,6 +448,30 @@ mod tests {
         let s = c.stats();
         assert_eq!(s.misses, 48);
         assert_eq!(s.hits + s.misses, 64 * 12);
+    }
+
+    #[test]
+    fn the_budget_drops_the_oldest_entries_and_they_come_back_equal() {
+        // each feature is 2 floats: 8 bytes plus the overhead
+        let one = entry_bytes(&Tensor::f32(vec![2], vec![0.0, 0.0]).unwrap());
+        let c = FeatureCache::new(true).with_budget(Some(3 * one));
+        let calls = AtomicUsize::new(0);
+        let f = |m: &[FeatureKey]| {
+            calls.fetch_add(m.len(), Ordering::SeqCst);
+            Ok(m.iter().map(feat).collect())
+        };
+        let keys: Vec<FeatureKey> = (0..5).map(|h| FeatureKey::new("s", 1, h, "clip")).collect();
+        c.get_or_compute(&keys, f).unwrap();
+        let s = c.stats();
+        assert_eq!((s.entries, s.evictions, s.bytes), (3, 2, 3 * one));
+        // the newest three are held; the two oldest are encoded again, with the same values
+        let again = c.get_or_compute(&keys[2..], f).unwrap();
+        assert_eq!(calls.load(Ordering::SeqCst), 5);
+        let back = c.get_or_compute(&keys[..2], f).unwrap();
+        assert_eq!(calls.load(Ordering::SeqCst), 7);
+        assert_eq!(*back[0], feat(&keys[0]));
+        assert_eq!(*again[2], feat(&keys[4]));
+        assert!(c.stats().bytes <= 3 * one);
     }
 
     #[test]

@@ -155,6 +155,24 @@ pub struct RuntimeConfig {
     /// checkpoints and shards (docs/feature-store.md). Results are the same with or without it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub feature_store: Option<PathBuf>,
+    /// The in-memory feature cache's budget in MiB (default 1024; 0: no limit). Past it the
+    /// oldest features are dropped and encoded (or read from the store) again when needed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature_cache_mb: Option<u64>,
+}
+
+/// The in-memory feature cache's default budget, MiB: 2,000 FILD-Nav episodes over the six
+/// bundled scenes hold about 1.6 GB of features without one.
+pub const DEFAULT_FEATURE_CACHE_MB: u64 = 1024;
+
+impl RuntimeConfig {
+    /// The feature cache's budget in bytes (None: no limit).
+    pub fn feature_cache_bytes(&self) -> Option<u64> {
+        match self.feature_cache_mb.unwrap_or(DEFAULT_FEATURE_CACHE_MB) {
+            0 => None,
+            mb => Some(mb * 1024 * 1024),
+        }
+    }
 }
 
 fn default_convention() -> String {

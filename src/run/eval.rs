@@ -290,6 +290,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     let mut ctx = BuildContext::new(threads, cfg.seed);
     ctx.ort_library = cfg.runtime.library.clone();
     ctx.feature_store = cfg.runtime.feature_store.as_deref().map(FeatureStore::open).transpose()?.map(std::sync::Arc::new);
+    ctx.feature_cache_bytes = cfg.runtime.feature_cache_bytes();
     ctx.device = cfg.device();
     let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|source| EvalError::AgentConfig { config: cfg.path.clone(), source })?;
 

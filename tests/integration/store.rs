@@ -165,3 +165,19 @@ fn cache_info_lists_the_namespaces_and_prune_removes_what_it_is_told() {
     assert_eq!(code, 3, "{err}");
     assert!(err.contains("not a feature store"), "{err}");
 }
+
+#[test]
+fn a_small_feature_cache_budget_changes_no_result() {
+    let t = tempfile::tempdir().unwrap();
+    let cfg = config(t.path(), "etp_budget");
+    let (plain, _) = eval_with(&cfg, &[]);
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[runtime]\nfeature_cache_mb = 1\n";
+    let small = t.path().join("small.toml");
+    std::fs::write(&small, text).unwrap();
+    let (tight, _) = eval_with(&small, &["--threads", "2"]);
+    assert_eq!(sorted_lines(&tight), sorted_lines(&plain));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tight.join("summary.json")).unwrap()).unwrap();
+    let fc = &s["agent_stats"]["feature_cache"];
+    assert!(fc["evictions"].as_u64().unwrap() > 0, "the budget must bite for the test to mean anything: {fc}");
+    assert!(fc["bytes"].as_u64().unwrap() <= 1024 * 1024, "{fc}");
+}

@@ -214,7 +214,7 @@ impl Pipeline {
             nodes,
             planner,
             controller,
-            cache: FeatureCache::new(cache).with_store(ctx.feature_store.clone()),
+            cache: ctx.feature_cache(cache),
             timings,
             options: PipelineOptions { heading_bucket_deg: bucket, max_traj_len, loc_threshold },
             models,

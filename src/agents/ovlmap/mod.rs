@@ -227,7 +227,7 @@ impl OvlMap {
             tokens,
             max_planning_steps,
             bucket,
-            cache: FeatureCache::new(cache).with_store(ctx.feature_store.clone()),
+            cache: ctx.feature_cache(cache),
             timings,
             models: md.map(|m| m.dir),
             executor: executor.to_string(),

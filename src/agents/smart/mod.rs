@@ -201,7 +201,7 @@ impl Smart {
             explore,
             controller,
             controller_name,
-            cache: FeatureCache::new(o.bool("cache", true)?).with_store(ctx.feature_store.clone()),
+            cache: ctx.feature_cache(o.bool("cache", true)?),
             seed: ctx.seed,
             scenes: Mutex::new(BTreeMap::new()),
             run_dir: OnceLock::new(),
