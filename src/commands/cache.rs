@@ -34,7 +34,7 @@ fn info(args: CacheInfoArgs) -> anyhow::Result<ExitStatus> {
             Some(i) => (i.scene.clone(), format!("{} ({})", i.encoder, &i.encoder_sha256[..i.encoder_sha256.len().min(12)]), i.input.clone()),
             None => ("?".into(), "? (no namespace.json)".into(), "?".into()),
         };
-        let per_node = if ns.nodes == 0 { 0 } else { ns.bytes / ns.nodes };
+        let per_node = ns.bytes.checked_div(ns.nodes).unwrap_or(0);
         t.push([ns.id[..12.min(ns.id.len())].to_string(), scene, encoder, input, ns.entries.to_string(), ns.nodes.to_string(), ns.bytes.to_string(), per_node.to_string(), age(ns.newest_age_s)]);
     }
     let (entries, bytes): (u64, u64) = all.iter().fold((0, 0), |(e, b), n| (e + n.entries, b + n.bytes));

@@ -86,14 +86,19 @@ pub struct CacheStats {
     pub evictions: u64,
 }
 
+/// hits / (hits + misses), 0 before any lookup.
+pub fn hit_rate(hits: u64, misses: u64) -> f64 {
+    let n = hits + misses;
+    if n == 0 {
+        0.0
+    } else {
+        hits as f64 / n as f64
+    }
+}
+
 impl CacheStats {
     pub fn hit_rate(&self) -> f64 {
-        let n = self.hits + self.misses;
-        if n == 0 {
-            0.0
-        } else {
-            self.hits as f64 / n as f64
-        }
+        hit_rate(self.hits, self.misses)
     }
 }
 

@@ -90,12 +90,7 @@ pub struct StoreStats {
 
 impl StoreStats {
     pub fn hit_rate(&self) -> f64 {
-        let n = self.hits + self.misses;
-        if n == 0 {
-            0.0
-        } else {
-            self.hits as f64 / n as f64
-        }
+        super::cache::hit_rate(self.hits, self.misses)
     }
 }
 
