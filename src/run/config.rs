@@ -162,7 +162,7 @@ pub struct RuntimeConfig {
 }
 
 /// The in-memory feature cache's default budget, MiB: 2,000 FILD-Nav episodes over the six
-/// bundled scenes hold about 1.6 GB of features without one.
+/// bundled scenes hold about 1.7 GB of features without one.
 pub const DEFAULT_FEATURE_CACHE_MB: u64 = 1024;
 
 impl RuntimeConfig {
