@@ -108,5 +108,5 @@ if [[ " $* " == *" --slurm "* ]]; then
     $sudo_ apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq slurm-wlm >/dev/null
   fi
-  sbatch --version
+  dpkg-query -W -f '${Package} ${Version}\n' slurm-wlm   # (sbatch --version needs a cluster config)
 fi
