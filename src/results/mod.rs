@@ -35,6 +35,11 @@ pub const LOCK_FILE: &str = ".lock";
 /// What identifies an episode across a run: the dataset, the split and the episode id.
 pub type EpisodeKey = (String, String, String);
 
+/// "dataset/split/episode_id", as baselines and messages name an episode.
+pub fn key_string(k: &EpisodeKey) -> String {
+    format!("{}/{}/{}", k.0, k.1, k.2)
+}
+
 /// A file a run read, with its content digest.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub struct InputFile {
@@ -211,7 +216,7 @@ impl EpisodeRecord {
 
     /// "dataset/split/episode_id", as baselines and messages name an episode.
     pub fn key_string(&self) -> String {
-        format!("{}/{}/{}", self.dataset, self.split, self.episode_id)
+        key_string(&self.key())
     }
 
     pub fn succeeded(&self) -> Option<bool> {

@@ -8,7 +8,8 @@ use super::config::{ConfigError, EvalConfig};
 use super::eval::{run_summary, select_episodes, utc_stamp, EvalError, RunOutcome};
 use super::folder::{FolderError, RunFolder};
 use crate::format::episodes::EpisodeSet;
-use crate::results::{self, EpisodeKey, EpisodeRecord, ResultsError, RunManifest, RunSummary, Shard, EPISODES_FILE, SUMMARY_FILE};
+use crate::results::inputs::{IfMissing, InputError, InputNote, InputReader};
+use crate::results::{self, EpisodeKey, EpisodeRecord, ResultsError, RunManifest, RunSummary, Shard, EPISODES_FILE, MANIFEST_FILE, SUMMARY_FILE};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
@@ -39,7 +40,7 @@ pub enum MergeError {
     #[error(transparent)]
     Eval(#[from] Box<EvalError>),
     #[error(transparent)]
-    Format(#[from] crate::format::FormatError),
+    Inputs(#[from] InputError),
     #[error(transparent)]
     Results(#[from] ResultsError),
     #[error(transparent)]
@@ -54,10 +55,6 @@ fn list(keys: &[String]) -> String {
         s.push_str(&format!(" and {} more", keys.len() - SHOWN));
     }
     s
-}
-
-fn key_string(k: &EpisodeKey) -> String {
-    format!("{}/{}/{}", k.0, k.1, k.2)
 }
 
 /// One shard folder, read and checked on its own.
@@ -112,14 +109,18 @@ pub fn merge_runs(dirs: &[PathBuf], out: Option<&Path>) -> Result<RunOutcome, Me
 
     // the episodes the config runs, from the files the run read (unchanged since)
     let cfg = EvalConfig::load(&first.dir.join("config.toml"))?;
-    let mut sets = Vec::new();
-    for (file, input) in cfg.episodes.files.iter().zip(&first.manifest.identity.episodes_files) {
-        let (set, sha256) = EpisodeSet::read_with_digest(file)?;
-        if sha256 != input.sha256 {
-            return Err(MergeError::EpisodesChanged { dir: first.dir.clone(), path: input.path.clone(), found: sha256, expected: input.sha256.clone() });
-        }
-        sets.push((file.clone(), set, sha256));
+    let reader = InputReader::new(&first.dir.join(MANIFEST_FILE), IfMissing::Fail);
+    let mut notes = Vec::new();
+    let read = reader.episodes(&first.manifest.identity.episodes_files, &mut notes)?;
+    if let Some(InputNote::Changed { path, sha256, recorded, .. }) = notes.into_iter().next() {
+        return Err(MergeError::EpisodesChanged { dir: first.dir.clone(), path: path.display().to_string(), found: sha256, expected: recorded });
     }
+    let sets: Vec<(PathBuf, EpisodeSet, String)> = read
+        .files
+        .into_iter()
+        .zip(&first.manifest.identity.episodes_files)
+        .map(|(f, listed)| (f.path, EpisodeSet { info: f.info, episodes: f.episodes }, listed.sha256.clone()))
+        .collect();
     let jobs = select_episodes(&cfg, &sets).map_err(Box::new)?;
     let order: BTreeMap<EpisodeKey, usize> = jobs.iter().map(|j| (j.key(), j.order)).collect();
 
@@ -145,7 +146,7 @@ pub fn merge_runs(dirs: &[PathBuf], out: Option<&Path>) -> Result<RunOutcome, Me
     if !duplicated.is_empty() {
         return Err(MergeError::Duplicated { count: duplicated.len(), keys: duplicated });
     }
-    let missing: Vec<String> = order.keys().filter(|k| !seen.contains(*k)).map(key_string).collect();
+    let missing: Vec<String> = order.keys().filter(|k| !seen.contains(*k)).map(|k| results::key_string(k)).collect();
     if !missing.is_empty() {
         return Err(MergeError::Missing { count: missing.len(), keys: missing });
     }
@@ -172,10 +173,8 @@ pub fn merge_runs(dirs: &[PathBuf], out: Option<&Path>) -> Result<RunOutcome, Me
     summary.runtime = first.summary.runtime.clone();
     summary.wall_seconds = wall;
     summary.episodes_per_second = records.len() as f64 / wall.max(1e-9);
-    let mut from: Vec<&ShardRun> = by_index.into_values().collect();
-    from.sort_by_key(|s| s.shard.index);
-    summary.merged_from = from.iter().map(|s| s.dir.display().to_string()).collect();
+    summary.merged_from = by_index.values().map(|s| s.dir.display().to_string()).collect();
     results::io::write_json(&dir.join(SUMMARY_FILE), &summary)?;
     crate::report::write_run_tables(&dir, &summary)?;
-    Ok(RunOutcome { dir, summary, records })
+    Ok(RunOutcome { dir, summary, records, feature_store: None })
 }
