@@ -12,11 +12,13 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<ExitStatus> {
     let outcome = run_eval(&cfg, &opts, &Progress::new(args.run.quiet))?;
     let s = &outcome.summary;
     // a corrupt store entry was recomputed, not used; say so where a person will see it
-    let store = &s.agent_stats["feature_cache"]["store"];
-    if let Some(n) = store["corrupt"].as_u64().filter(|&n| n > 0) {
-        errln!("warning: the feature store had {n} corrupt entries; they were deleted and recomputed:");
-        for p in store["problems"].as_array().into_iter().flatten().filter_map(|p| p.as_str()) {
-            errln!("  {p}");
+    if let Some(store) = &outcome.feature_store {
+        let n = store.stats().corrupt;
+        if n > 0 {
+            errln!("warning: the feature store had {n} corrupt entries; they were deleted and recomputed:");
+            for p in store.problems() {
+                errln!("  {p}");
+            }
         }
     }
     if cfg.output.print_table {

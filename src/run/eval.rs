@@ -83,6 +83,8 @@ pub struct RunOutcome {
     pub dir: PathBuf,
     pub summary: RunSummary,
     pub records: Vec<EpisodeRecord>,
+    /// The feature store the run used, with what it met (corrupt entries, failed writes).
+    pub feature_store: Option<std::sync::Arc<FeatureStore>>,
 }
 
 /// An episode to run, with what identifies it.
@@ -356,5 +358,5 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     summary.episodes_per_second = todo.len() as f64 / wall.max(1e-9);
     results::io::write_json(&dir.join(SUMMARY_FILE), &summary)?;
     crate::report::write_run_tables(&dir, &summary)?;
-    Ok(RunOutcome { dir, summary, records })
+    Ok(RunOutcome { dir, summary, records, feature_store: ctx.feature_store.clone() })
 }
