@@ -251,15 +251,16 @@ impl FeatureCache {
     where
         F: FnOnce(&[FeatureKey]) -> Result<Vec<Tensor>>,
     {
-        self.get_or_compute_stored(keys, None, compute)
+        self.get_or_compute_stored(keys, || None, compute)
     }
 
     /// As [`get_or_compute`](Self::get_or_compute); with a store and a namespace (the keys'
     /// capture, encoder and view pipeline: lattice views only), misses are read from the store
-    /// first and what is encoded is written to it.
-    pub fn get_or_compute_stored<F>(&self, keys: &[FeatureKey], ns: Option<&Namespace>, compute: F) -> Result<Vec<Feature>>
+    /// first and what is encoded is written to it. `ns` is asked only when a key missed here.
+    pub fn get_or_compute_stored<F, N>(&self, keys: &[FeatureKey], ns: N, compute: F) -> Result<Vec<Feature>>
     where
         F: FnOnce(&[FeatureKey]) -> Result<Vec<Tensor>>,
+        N: FnOnce() -> Option<Namespace>,
     {
         if !self.enabled {
             let mut uniq: Vec<FeatureKey> = Vec::new();
@@ -296,7 +297,11 @@ impl FeatureCache {
         self.misses.fetch_add(owned.len() as u64, Ordering::Relaxed);
         self.hits.fetch_add((keys.len() - owned.len()) as u64, Ordering::Relaxed);
         // 2. read what the store has of what this call owns
-        let store = self.store.as_deref().zip(ns);
+        let ns = match (&self.store, owned.is_empty()) {
+            (Some(_), false) => ns(),
+            _ => None,
+        };
+        let store = self.store.as_deref().zip(ns.as_ref());
         if let Some((store, ns)) = store {
             owned.retain(|(k, slot)| match store.get(ns, k.node, k.heading) {
                 Some(f) => {

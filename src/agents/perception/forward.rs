@@ -29,7 +29,6 @@ pub struct ForwardView {
 /// What the feature store needs of the view's capture (None with exact observations, whose
 /// site ids mean nothing to another run).
 struct StoreContext {
-    scene: String,
     capture: String,
     per_turn: i32,
 }
@@ -43,7 +42,7 @@ impl ForwardView {
         let obs = env.observe(wrap_angle(heading - pose.heading), Channels::Both)?;
         let profile = env.profile();
         let depth_m = obs.depth.iter().map(|&d| depth_metres(profile, d)).collect();
-        let store_ns = env.exact().is_none().then(|| StoreContext { scene: env.capture().scene_id().to_string(), capture: env.capture().path().display().to_string(), per_turn });
+        let store_ns = env.exact().is_none().then(|| StoreContext { capture: env.capture().path().display().to_string(), per_turn });
         Ok(ForwardView {
             scene: env.capture().scene_id().into(),
             capture: env.capture().digest().into(),
@@ -75,9 +74,9 @@ impl ForwardView {
     /// The view's feature from a per-view encoder, through the cache.
     pub fn features(&self, enc: &ViewEncoder, cache: &FeatureCache) -> Result<Feature, AgentError> {
         let key = FeatureKey::new(&self.capture, self.node as u32, self.bucket, &enc.name);
-        let ns = self.store_ns.as_ref().filter(|_| cache.store().is_some()).and_then(|c| enc.namespace(&c.scene, &c.capture, &self.capture, c.per_turn));
+        let ns = || self.store_ns.as_ref().and_then(|c| enc.namespace(&self.scene, &c.capture, &self.capture, c.per_turn));
         let mut f = cache
-            .get_or_compute_stored(&[key], ns.as_ref(), |_| {
+            .get_or_compute_stored(&[key], ns, |_| {
                 let out = enc.model.run_one(&[(enc.input_name, &self.input(enc.input)?)], enc.output_name)?;
                 crate::models::cache::split_rows(out)
             })

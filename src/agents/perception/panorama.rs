@@ -129,11 +129,12 @@ impl Panorama {
         let keys: Vec<FeatureKey> = (0..NUM_VIEWS).map(|i| FeatureKey::new(env.capture().digest(), self.node as u32, self.view_bucket(i), &enc.name)).collect();
         // exact observations' sites are numbered in the order a run reaches them, so a site id
         // means nothing to another run: only lattice views are stored
-        let ns = if cache.store().is_some() && env.exact().is_none() {
-            let c = env.capture();
-            enc.namespace(c.scene_id(), &c.path().display().to_string(), c.digest(), self.buckets_per_turn)
-        } else {
-            None
+        let ns = || match env.exact() {
+            Some(_) => None,
+            None => {
+                let c = env.capture();
+                enc.namespace(c.scene_id(), &c.path().display().to_string(), c.digest(), self.buckets_per_turn)
+            }
         };
         let capture = env.capture();
         let exact = env.exact();
@@ -143,7 +144,7 @@ impl Panorama {
         let node = self.node;
         let (cube_slot, rgb_views) = (&mut self.cube, &mut self.rgb_views);
         let feats = cache
-            .get_or_compute_stored(&keys, ns.as_ref(), |miss| {
+            .get_or_compute_stored(&keys, ns, |miss| {
                 // Lattice replay decodes the node's cube once per step; exact views are rendered.
                 let source = match exact {
                     Some(r) => ViewSource::Exact(r),
