@@ -10,7 +10,8 @@
 #   - the models: models/trained/etpnav (committed) unless MODELS names another folder.
 # It prints the GPU, then per device (cuda first, so a broken setup fails in seconds, then the
 # cpu baseline on the same machine): `vln bench encoders` ms per call and per view of each
-# per-view encoder, and `vln eval` episodes/s with the ms per planning step of each stage.
+# per-view encoder, and `vln eval` episodes/s with the ms per planning step of each stage, each
+# step's views alone and then batched across IN_FLIGHT episodes (records must be equal).
 #
 #   bash scripts/gpu_check.sh                      # LIMIT=10 episodes per split, all cores
 #   LIMIT=50 THREADS=8 MODELS=models/synthetic DEVICES="cuda cpu" bash scripts/gpu_check.sh
@@ -23,7 +24,9 @@ THREADS=${THREADS:-$(nproc)}
 DEVICES=${DEVICES:-"cuda cpu"}
 MODELS=${MODELS:-models/trained/etpnav}
 ITERS=${ITERS:-20}
-BATCHES=${BATCHES:-1,12,36}
+BATCHES=${BATCHES:-1,12,36,384}
+IN_FLIGHT=${IN_FLIGHT:-32}         # episodes in flight in the batched run
+BATCH_VIEWS=${BATCH_VIEWS:-384}    # most views per batched encoder call
 PY=python3
 [ -x .venv-gpu/bin/python ] && PY=.venv-gpu/bin/python
 
@@ -68,16 +71,22 @@ for dev in $DEVICES; do
     echo "no per-view encoder in $MODELS"
   fi
 
-  step "vln eval on $dev (configs/etpnav_r2r.toml, $MODELS, --limit $LIMIT)"
-  cfg="$work/etpnav_$dev.toml"
-  sed -e "0,/^name = /s|^name = .*|name = \"gpu_check_$dev\"|" -e "s|^models = .*|models = \"$MODELS\"|" configs/etpnav_r2r.toml > "$cfg"
-  printf '\n[runtime]\nthreads = %s\ndevice = "%s"\n\n[output]\ndir = "%s"\nprint_table = false\n' "$THREADS" "$dev" "$work/runs" >> "$cfg"
-  line=$("$VLN" eval --config "$cfg" --limit "$LIMIT" -q | tail -1)
-  echo "$line"
-  run_dir=${line##*results in }
-  "$PY" - "$run_dir/summary.json" <<'EOF'
+  # each step's views alone, then batched across IN_FLIGHT episodes (docs/feature-store.md)
+  plain_dir=""
+  for mode in plain batched; do
+    step "vln eval on $dev, $mode (configs/etpnav_r2r.toml, $MODELS, --limit $LIMIT)"
+    cfg="$work/etpnav_${dev}_$mode.toml"
+    sed -e "0,/^name = /s|^name = .*|name = \"gpu_check_${dev}_$mode\"|" -e "s|^models = .*|models = \"$MODELS\"|" configs/etpnav_r2r.toml > "$cfg"
+    printf '\n[runtime]\nthreads = %s\ndevice = "%s"\n' "$THREADS" "$dev" >> "$cfg"
+    [ "$mode" = batched ] && printf 'episodes_in_flight = %s\nencoder_batch_views = %s\n' "$IN_FLIGHT" "$BATCH_VIEWS" >> "$cfg"
+    printf '\n[output]\ndir = "%s"\nprint_table = false\n' "$work/runs" >> "$cfg"
+    line=$("$VLN" eval --config "$cfg" --limit "$LIMIT" -q | tail -1)
+    echo "$line"
+    run_dir=${line##*results in }
+    "$PY" - "$run_dir" "$plain_dir" <<'EOF'
 import json, sys
-s = json.load(open(sys.argv[1]))
+run, plain = sys.argv[1], sys.argv[2]
+s = json.load(open(f"{run}/summary.json"))
 rt = s.get("runtime") or {}
 print(f"execution provider: {rt.get('execution_provider', '-')} ({rt.get('library', '-')})")
 print(f"episodes/s: {s['episodes_per_second']:.2f} ({s['episodes_run']} episodes, {s['wall_seconds']:.1f} s, {s['threads']} threads)")
@@ -85,5 +94,16 @@ t = (s.get("agent_stats") or {}).get("timings") or {}
 per = t.get("seconds_per_planning_step") or {}
 if per:
     print(f"ms per planning step ({t.get('planning_steps')} steps): " + ", ".join(f"{k} {1e3 * v:.2f}" for k, v in sorted(per.items())))
+x = ((s.get("agent_stats") or {}).get("feature_cache") or {}).get("cross_episode")
+if x:
+    print(f"batched encoder calls: {x['model_calls']}, mean {x['mean_batch']:.1f} views ({x['mean_requests_per_call']:.1f} steps) per call, largest {x['max_batch']}; ran because {x['ran_because']}")
+if plain:
+    lines = lambda d: sorted(open(f"{d}/episodes.jsonl").read().splitlines())
+    same = lines(run) == lines(plain)
+    print("records equal to the unbatched run: " + ("yes" if same else "NO"))
+    if not same:
+        sys.exit("gpu_check: batching changed the records")
 EOF
+    plain_dir=$run_dir
+  done
 done

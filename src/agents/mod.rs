@@ -86,18 +86,20 @@ pub struct BuildContext {
     pub feature_store: Option<std::sync::Arc<crate::models::FeatureStore>>,
     /// `runtime.feature_cache_mb` in bytes: the in-memory feature cache's budget (None: none).
     pub feature_cache_bytes: Option<u64>,
+    /// `runtime.encoder_batch_views`: view-encoder calls batched across the episodes in flight.
+    pub encoder_batcher: Option<std::sync::Arc<crate::models::EncoderBatcher>>,
 }
 
 impl BuildContext {
     /// A feature cache as the run's runtime settings want it (store, budget).
     pub fn feature_cache(&self, enabled: bool) -> crate::models::FeatureCache {
-        crate::models::FeatureCache::new(enabled).with_store(self.feature_store.clone()).with_budget(self.feature_cache_bytes)
+        crate::models::FeatureCache::new(enabled).with_store(self.feature_store.clone()).with_budget(self.feature_cache_bytes).with_batcher(self.encoder_batcher.clone())
     }
 }
 
 impl BuildContext {
     pub fn new(threads: usize, seed: u64) -> Self {
-        BuildContext { threads, workers: threads, seed, ort_library: None, device: Default::default(), models: ModelLog::default(), feature_store: None, feature_cache_bytes: None }
+        BuildContext { threads, workers: threads, seed, ort_library: None, device: Default::default(), models: ModelLog::default(), feature_store: None, feature_cache_bytes: None, encoder_batcher: None }
     }
 }
 

@@ -19,6 +19,7 @@ use std::hash::{Hash, Hasher};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 
+use super::batcher::EncoderBatcher;
 use super::error::{ModelError, Result};
 use super::model::Model;
 use super::store::{FeatureStore, Namespace};
@@ -57,6 +58,14 @@ impl Slot {
     fn set(&self, s: State) {
         *self.state.lock().unwrap_or_else(|e| e.into_inner()) = s;
         self.ready.notify_all();
+    }
+
+    /// The feature if it is ready now.
+    fn try_get(&self) -> Option<Feature> {
+        match &*self.state.lock().unwrap_or_else(|e| e.into_inner()) {
+            State::Ready(f) => Some(f.clone()),
+            _ => None,
+        }
     }
 
     fn wait(&self) -> Option<Feature> {
@@ -105,6 +114,8 @@ impl CacheStats {
 pub struct FeatureCache {
     enabled: bool,
     store: Option<Arc<FeatureStore>>,
+    /// With `[runtime] encoder_batch_views`: misses of all episodes in flight share model calls.
+    batcher: Option<Arc<EncoderBatcher>>,
     shards: Vec<Mutex<HashMap<FeatureKey, Arc<Slot>>>>,
     hits: AtomicU64,
     misses: AtomicU64,
@@ -138,6 +149,7 @@ impl FeatureCache {
         FeatureCache {
             enabled,
             store: None,
+            batcher: None,
             shards: (0..32).map(|_| Mutex::new(HashMap::new())).collect(),
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
@@ -190,6 +202,20 @@ impl FeatureCache {
         self
     }
 
+    /// Batch encoder calls across the episodes in flight (see [`EncoderBatcher`]).
+    pub fn with_batcher(mut self, batcher: Option<Arc<EncoderBatcher>>) -> Self {
+        self.batcher = batcher;
+        self
+    }
+
+    /// An encoder call for misses: through the cross-episode batcher when there is one.
+    pub fn run_encoder(&self, model: &Model, input: &str, output: &str, batch: Tensor) -> Result<Tensor> {
+        match &self.batcher {
+            Some(b) => b.run(model, input, output, batch),
+            None => model.run_one(&[(input, &batch)], output),
+        }
+    }
+
     pub fn enabled(&self) -> bool {
         self.enabled
     }
@@ -213,6 +239,9 @@ impl FeatureCache {
                 "hits": st.hits, "misses": st.misses, "hit_rate": st.hit_rate(), "writes": st.writes,
                 "bytes_written": st.bytes_written, "corrupt": st.corrupt, "problems": s.problems(),
             });
+        }
+        if let Some(b) = &self.batcher {
+            v["cross_episode"] = b.stats().json(&b.options());
         }
         v
     }
@@ -334,12 +363,18 @@ impl FeatureCache {
                 }
             }
         }
-        // 4. collect (waiting for slots other threads are encoding)
+        // 4. collect (waiting for slots other threads are encoding; a batcher counts this
+        // episode as waiting meanwhile, so the batch that holds those views does not wait for it)
         slots
             .iter()
             .zip(keys)
             .map(|(s, k)| {
-                s.wait().ok_or_else(|| {
+                let got = match (s.try_get(), &self.batcher) {
+                    (Some(f), _) => Some(f),
+                    (None, Some(b)) => b.waiting(|| s.wait()),
+                    (None, None) => s.wait(),
+                };
+                got.ok_or_else(|| {
                     ModelError::Invalid(format!("encoding {k:?} failed in another thread (its error was reported there)"))
                 })
             })
@@ -355,8 +390,7 @@ impl FeatureCache {
     {
         self.get_or_compute(keys, |miss| {
             let parts: Vec<Tensor> = miss.iter().map(&make_input).collect::<Result<_>>()?;
-            let batch = Tensor::concat(&parts)?;
-            let out = model.run_one(&[(input, &batch)], output)?;
+            let out = self.run_encoder(model, input, output, Tensor::concat(&parts)?)?;
             split_rows(out)
         })
     }

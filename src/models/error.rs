@@ -72,6 +72,10 @@ pub enum ModelError {
     #[error("{}: {source}", .path.display())]
     Io { path: PathBuf, source: std::io::Error },
 
+    /// A cross-episode batched encoder call failed; every episode in it gets this error.
+    #[error("{}: the batched encoder call ({views} views of {requests} planning steps) failed", .model.display())]
+    Batch { model: PathBuf, views: usize, requests: usize, #[source] source: std::sync::Arc<ModelError> },
+
     #[error("{0}")]
     Invalid(String),
 }

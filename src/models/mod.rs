@@ -5,6 +5,7 @@
 //! docs/models.md describes the contracts, the model sets (`tiny`, `reference`, `synthetic`)
 //! built by scripts/build_models.py and the export of real checkpoints.
 
+pub mod batcher;
 pub mod cache;
 pub mod check;
 pub mod contract;
@@ -16,6 +17,7 @@ pub mod store;
 pub mod tensor;
 pub mod tokenize;
 
+pub use batcher::{BatchOptions, BatcherStats, EncoderBatcher};
 pub use cache::{CacheStats, Feature, FeatureCache, FeatureKey};
 pub use check::{bench_encoders, check_dir, check_model, dummy_inputs, render_table, BenchRow, ModelReport};
 pub use contract::{Contract, DType, Dim, TensorSpec};

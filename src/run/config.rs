@@ -159,13 +159,34 @@ pub struct RuntimeConfig {
     /// oldest features are dropped and encoded (or read from the store) again when needed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub feature_cache_mb: Option<u64>,
+    /// Episodes stepping at once (default: `threads`). More than `threads` pays off only with
+    /// `encoder_batch_views`, where they wait on batched encoder calls, not on the CPU.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episodes_in_flight: Option<usize>,
+    /// Batch the view encoders' calls across the episodes in flight, up to this many views per
+    /// call (absent or 0: each planning step's views alone). For a GPU; results do not depend on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder_batch_views: Option<usize>,
+    /// How long a batched call waits for busy episodes before it runs anyway (default 2 ms).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder_batch_linger_ms: Option<f64>,
 }
+
+/// Most episodes in flight: each is a thread, mostly waiting on batched encoder calls.
+pub const MAX_EPISODES_IN_FLIGHT: usize = 1024;
 
 /// The in-memory feature cache's default budget, MiB: 2,000 FILD-Nav episodes over the six
 /// bundled scenes hold about 1.7 GB of features without one.
 pub const DEFAULT_FEATURE_CACHE_MB: u64 = 1024;
 
 impl RuntimeConfig {
+    /// The cross-episode batching options (None: off).
+    pub fn encoder_batching(&self) -> Option<crate::models::BatchOptions> {
+        let max_views = self.encoder_batch_views.filter(|&n| n > 0)?;
+        let ms = self.encoder_batch_linger_ms.unwrap_or(2.0).max(0.0);
+        Some(crate::models::BatchOptions { max_views, linger: std::time::Duration::from_secs_f64(ms / 1e3) })
+    }
+
     /// The feature cache's budget in bytes (None: no limit).
     pub fn feature_cache_bytes(&self) -> Option<u64> {
         match self.feature_cache_mb.unwrap_or(DEFAULT_FEATURE_CACHE_MB) {
@@ -248,6 +269,12 @@ impl EvalConfig {
         if let Some(d) = cfg.runtime.device.as_deref().filter(|d| Device::parse(d).is_none()) {
             return Err(invalid(format!("[runtime] device `{d}`: expected \"cpu\" or \"cuda\"")));
         }
+        if let Some(n) = cfg.runtime.episodes_in_flight.filter(|&n| n > MAX_EPISODES_IN_FLIGHT) {
+            return Err(invalid(format!("[runtime] episodes_in_flight = {n}: at most {MAX_EPISODES_IN_FLIGHT} (each is a thread)")));
+        }
+        if let Some(ms) = cfg.runtime.encoder_batch_linger_ms.filter(|ms| !(ms.is_finite() && (0.0..=1000.0).contains(ms))) {
+            return Err(invalid(format!("[runtime] encoder_batch_linger_ms = {ms}: expected 0 to 1000 ms")));
+        }
         if cfg.name.is_empty() || cfg.name.contains(['/', '\\']) {
             return Err(invalid("name must be a non-empty file name".into()));
         }
@@ -281,6 +308,11 @@ impl EvalConfig {
     /// `[runtime] device` (checked when the config was parsed; absent: the CPU).
     pub fn device(&self) -> Device {
         self.runtime.device.as_deref().and_then(Device::parse).unwrap_or_default()
+    }
+
+    /// Episodes run at once: `runtime.episodes_in_flight`, else the thread count.
+    pub fn episodes_in_flight(&self) -> usize {
+        self.runtime.episodes_in_flight.filter(|&n| n > 0).unwrap_or_else(|| self.threads())
     }
 
     /// The config's thread count resolved (0 = all cores; it was checked when parsed).

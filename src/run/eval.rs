@@ -294,6 +294,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     ctx.feature_store = cfg.runtime.feature_store.as_deref().map(FeatureStore::open).transpose()?.map(std::sync::Arc::new);
     ctx.feature_cache_bytes = cfg.runtime.feature_cache_bytes();
     ctx.device = cfg.device();
+    ctx.encoder_batcher = cfg.runtime.encoder_batching().map(|o| std::sync::Arc::new(crate::models::EncoderBatcher::new(o)));
     let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|source| EvalError::AgentConfig { config: cfg.path.clone(), source })?;
 
     let mut sets = Vec::new();
@@ -330,9 +331,11 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
 
     let writer = Mutex::new(results::RecordWriter::open(&results_path)?);
     reporter.start(&cfg.name, plan.jobs.len(), plan.jobs.len() - todo.len());
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(cfg.episodes_in_flight()).build()?;
+    let batcher = ctx.encoder_batcher.clone();
     let result: Result<(), EvalError> = pool.install(|| {
         todo.par_iter().try_for_each(|job| {
+            let _in_flight = batcher.as_deref().map(|b| b.episode());
             let capture = &plan.captures[&(job.dataset.to_string(), job.episode.scene_id.clone())];
             let wrap = |source: EvalError| EvalError::Episode { key: format!("{}/{}/{} ({})", job.dataset, job.split, job.episode.episode_id, job.file.display()), dir: dir.clone(), source: Box::new(source) };
             let exact = plan.exact.get(&(job.dataset.to_string(), job.episode.scene_id.clone())).map(|r| r as &dyn PoseRenderer);

@@ -1,5 +1,6 @@
 //! The integration-test binary: one binary for all of them, so the crate links once.
 
+mod batching;
 mod compare;
 mod eval;
 mod etpnav;

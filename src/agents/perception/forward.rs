@@ -77,7 +77,7 @@ impl ForwardView {
         let ns = || self.store_ns.as_ref().and_then(|c| enc.namespace(&self.scene, &c.capture, &self.capture, c.per_turn));
         let mut f = cache
             .get_or_compute_stored(&[key], ns, |_| {
-                let out = enc.model.run_one(&[(enc.input_name, &self.input(enc.input)?)], enc.output_name)?;
+                let out = cache.run_encoder(&enc.model, enc.input_name, enc.output_name, self.input(enc.input)?)?;
                 crate::models::cache::split_rows(out)
             })
             .map_err(model_err)?;

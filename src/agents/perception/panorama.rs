@@ -183,7 +183,7 @@ impl Panorama {
                         preprocess::depth_batch(&refs)?
                     }
                 };
-                let out = enc.model.run_one(&[(enc.input_name, &batch)], enc.output_name)?;
+                let out = cache.run_encoder(&enc.model, enc.input_name, enc.output_name, batch)?;
                 crate::models::cache::split_rows(out)
             })
             .map_err(model_err)?;
