@@ -417,6 +417,21 @@ name = "oracle"
     }
 
     #[test]
+    fn cross_episode_batching_is_off_unless_asked_for_and_its_settings_are_checked() {
+        let parse = |runtime: &str| EvalConfig::parse(&MINIMAL.replace("[agent]", &format!("[runtime]\nthreads = 2\n{runtime}\n[agent]")), Path::new("t.toml"));
+        let c = parse("").unwrap();
+        assert_eq!((c.runtime.encoder_batching(), c.episodes_in_flight()), (None, 2));
+        assert_eq!(parse("encoder_batch_views = 0").unwrap().runtime.encoder_batching(), None, "0 is off");
+        let c = parse("episodes_in_flight = 32\nencoder_batch_views = 384\nencoder_batch_linger_ms = 5").unwrap();
+        let o = c.runtime.encoder_batching().unwrap();
+        assert_eq!((o.max_views, o.linger, c.episodes_in_flight()), (384, std::time::Duration::from_millis(5), 32));
+        let e = parse("episodes_in_flight = 100000").unwrap_err().to_string();
+        assert!(e.contains("episodes_in_flight = 100000") && e.contains("at most 1024"), "{e}");
+        let e = parse("encoder_batch_linger_ms = -1").unwrap_err().to_string();
+        assert!(e.contains("encoder_batch_linger_ms = -1"), "{e}");
+    }
+
+    #[test]
     fn metrics_settings() {
         let c = EvalConfig::parse(MINIMAL, Path::new("t.toml")).unwrap();
         assert_eq!(c.scoring(), Scoring::new(Convention::Vlnce));
