@@ -27,6 +27,7 @@ ITERS=${ITERS:-20}
 BATCHES=${BATCHES:-1,12,36,384}
 IN_FLIGHT=${IN_FLIGHT:-32}         # episodes in flight in the batched run
 BATCH_VIEWS=${BATCH_VIEWS:-384}    # most views per batched encoder call
+LINGER_MS=${LINGER_MS:-2}          # how long a batch waits for busy episodes
 PY=python3
 [ -x .venv-gpu/bin/python ] && PY=.venv-gpu/bin/python
 
@@ -78,7 +79,7 @@ for dev in $DEVICES; do
     cfg="$work/etpnav_${dev}_$mode.toml"
     sed -e "0,/^name = /s|^name = .*|name = \"gpu_check_${dev}_$mode\"|" -e "s|^models = .*|models = \"$MODELS\"|" configs/etpnav_r2r.toml > "$cfg"
     printf '\n[runtime]\nthreads = %s\ndevice = "%s"\n' "$THREADS" "$dev" >> "$cfg"
-    [ "$mode" = batched ] && printf 'episodes_in_flight = %s\nencoder_batch_views = %s\n' "$IN_FLIGHT" "$BATCH_VIEWS" >> "$cfg"
+    [ "$mode" = batched ] && printf 'episodes_in_flight = %s\nencoder_batch_views = %s\nencoder_batch_linger_ms = %s\n' "$IN_FLIGHT" "$BATCH_VIEWS" "$LINGER_MS" >> "$cfg"
     printf '\n[output]\ndir = "%s"\nprint_table = false\n' "$work/runs" >> "$cfg"
     line=$("$VLN" eval --config "$cfg" --limit "$LIMIT" -q | tail -1)
     echo "$line"
