@@ -147,6 +147,19 @@ fi
 
 q() { printf '%q' "$1"; }
 
+# Written into both generated scripts (declare -f): the run folder named by the last line of
+# vln's output file $1 (`... results in DIR`), or an error from script $2.
+run_folder_of() {
+    local last run
+    last=$(tail -n 1 "$1")
+    run=${last##*results in }
+    if [[ $last != *"results in "* || ! -d $run ]]; then
+        echo "$2: vln's last line does not name its run folder: $last" >&2
+        return 1
+    fi
+    printf '%s\n' "$run"
+}
+
 shard_script() {
     cat <<EOF
 #!/usr/bin/env bash
@@ -157,6 +170,7 @@ CONFIG=$(q "$config")
 SHARDS=$shards
 OUT=$(q "$out")
 EOF
+    declare -f run_folder_of
     cat <<'EOF'
 i=${SLURM_ARRAY_TASK_ID:?shard.sh runs as a Slurm array task (sbatch --array)}
 if ! [[ $i =~ ^[0-9]+$ ]] || ((i < 1 || i > SHARDS)); then
@@ -196,11 +210,7 @@ rm -f "$dir/run_dir"
     echo "shard.sh: vln eval of shard $i/$SHARDS exited $rc: $why" >&2
     exit "$rc"
 }
-last=$(tail -n 1 "$dir/eval.out")
-run=${last##*results in }
-if [[ $last != *"results in "* || ! -d $run ]]; then
-    echo "shard.sh: vln eval's last line does not name its run folder: $last" >&2; exit 1
-fi
+run=$(run_folder_of "$dir/eval.out" shard.sh) || exit 1
 printf '%s\n' "$run" >"$dir/run_dir.tmp" && mv "$dir/run_dir.tmp" "$dir/run_dir"
 echo "shard $i/$SHARDS done: $run"
 EOF
@@ -215,6 +225,7 @@ VLN=$(q "$vln")
 SHARDS=$shards
 OUT=$(q "$out")
 EOF
+    declare -f run_folder_of
     cat <<'EOF'
 runs=() missing=()
 for ((i = 1; i <= SHARDS; i++)); do
@@ -233,11 +244,7 @@ echo "+ $VLN merge --out $OUT/merged ${runs[*]}"
     echo "merge.sh: vln merge exited $rc; nothing was merged" >&2
     exit "$rc"
 }
-last=$(tail -n 1 "$OUT/merge.out")
-run=${last##*results in }
-if [[ $last != *"results in "* || ! -d $run ]]; then
-    echo "merge.sh: vln merge's last line does not name its run folder: $last" >&2; exit 1
-fi
+run=$(run_folder_of "$OUT/merge.out" merge.sh) || exit 1
 printf '%s\n' "$run" >"$OUT/result.tmp" && mv "$OUT/result.tmp" "$OUT/result"
 echo "merged $SHARDS shards: $run"
 EOF
