@@ -13,20 +13,54 @@ pub struct Goal {
     pub radius: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EpisodeInfo {
     /// Geodesic start-goal distance at reset, metres.
     pub geodesic_distance: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+// The optional fields are VLN-CE's and absent from synthetic episodes: habitat-lab's
+// `InstructionData` (`habitat/tasks/vln/vln.py`) and VLN-CE's `ExtendedInstructionData`
+// (`habitat_extensions/task.py`). Not a doc comment: it would become the schema's description
+// and change what every episodes file embeds.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Instruction {
     pub instruction_text: String,
     pub instruction_id: String,
     /// BCP-47 tag as RxR uses it ("en-US", "hi-IN").
     pub language: String,
+    /// R2R-CE's preprocessed tokens: indices into the split's `instruction_vocab`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instruction_tokens: Option<Vec<InstructionToken>>,
+    /// RxR: who wrote the instruction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub annotator_id: Option<String>,
+    /// RxR: the guide's path against the follower's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub edit_distance: Option<f64>,
+    /// RxR: the words with their `start_time` and `end_time` in the guide's recording (a time
+    /// Python wrote as `NaN` is null here).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timed_instruction: Option<Vec<std::collections::BTreeMap<String, serde_json::Value>>>,
+}
+
+/// One instruction token: a vocabulary index (R2R-CE's preprocessed files) or a word.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(untagged)]
+pub enum InstructionToken {
+    Index(u64),
+    Word(String),
+}
+
+/// R2R-CE's `instruction_vocab` (habitat-lab's `VocabDict`): the words the token indices
+/// name, and whatever else the file keeps with them (`word2idx_dict`, `itos`, ...), as it is.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct InstructionVocab {
+    pub word_list: Vec<String>,
+    #[serde(flatten)]
+    pub other: std::collections::BTreeMap<String, serde_json::Value>,
 }
 
 /// One ordered primary landmark of an instruction with its co-occurring landmarks.
@@ -37,7 +71,7 @@ pub struct Landmark {
     pub co_occurring: Vec<String>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Episode {
     pub episode_id: String,
@@ -56,11 +90,37 @@ pub struct Episode {
     /// FILD-Nav annotations: 3 to 8 ordered primary landmarks.
     #[serde(default)]
     pub landmarks: Vec<Landmark>,
+    /// VLN-CE's `scene_id` (a path under its scenes directory) when it is not
+    /// `mp3d/<scene_id>/<scene_id>.glb` (docs/format.md, "Importing VLN-CE episodes").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene_path: Option<String>,
+    /// The `_gt` file's `actions` (0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actions: Option<Vec<i64>>,
+    /// The `_gt` file's `forward_steps`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub forward_steps: Option<u64>,
+}
+
+/// Fields added within format version 1, all optional: a file whose episodes use none of them
+/// embeds the schema without them, so it is byte for byte what an earlier vln wrote.
+pub(crate) const EPISODE_ADDED: [&str; 3] = ["scene_path", "actions", "forward_steps"];
+pub(crate) const INSTRUCTION_ADDED: [&str; 4] = ["instruction_tokens", "annotator_id", "edit_distance", "timed_instruction"];
+
+impl Instruction {
+    fn uses_added(&self) -> bool {
+        self.instruction_tokens.is_some() || self.annotator_id.is_some() || self.edit_distance.is_some() || self.timed_instruction.is_some()
+    }
 }
 
 impl Episode {
     pub fn goal(&self) -> Option<&Goal> {
         self.goals.first()
+    }
+
+    /// Whether any field added within format version 1 is set.
+    fn uses_added(&self) -> bool {
+        self.scene_path.is_some() || self.actions.is_some() || self.forward_steps.is_some() || self.instruction.uses_added()
     }
 }
 
@@ -84,6 +144,9 @@ pub struct DatasetInfo {
     /// habitat's velocity control.
     #[serde(default, skip_serializing_if = "ActionSpace::is_discrete")]
     pub action_space: ActionSpace,
+    /// R2R-CE's vocabulary of the instruction tokens (absent: none came with the episodes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instruction_vocab: Option<InstructionVocab>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -116,15 +179,47 @@ mod io {
         // Edited as a `Schema`, whose serializer orders the keywords as `McapOut::write_json` does.
         let mut schema = schemars::schema_for!(DatasetInfo);
         if info.action_space.is_discrete() {
-            if let Some(props) = schema.get_mut("properties").and_then(|p| p.as_object_mut()) {
-                props.remove("action_space");
-            }
-            if let Some(defs) = schema.get_mut("$defs").and_then(|d| d.as_object_mut()) {
-                defs.remove("ActionSpace");
-                defs.remove("VelocityControl");
-            }
+            remove_properties(&mut schema, None, &["action_space"]);
+            remove_defs(&mut schema, &["ActionSpace", "VelocityControl"]);
+        }
+        if info.instruction_vocab.is_none() {
+            remove_properties(&mut schema, None, &["instruction_vocab"]);
+            remove_defs(&mut schema, &["InstructionVocab"]);
         }
         serde_json::to_vec(&schema).unwrap_or_default()
+    }
+
+    /// The `vln.Episode` schema a file embeds: without the fields added within version 1
+    /// unless one of its episodes uses them (see [`EPISODE_ADDED`]).
+    fn episode_schema(episodes: &[Episode]) -> Vec<u8> {
+        let mut schema = schemars::schema_for!(Episode);
+        if !episodes.iter().any(Episode::uses_added) {
+            remove_properties(&mut schema, None, &EPISODE_ADDED);
+            remove_properties(&mut schema, Some("Instruction"), &INSTRUCTION_ADDED);
+            remove_defs(&mut schema, &["InstructionToken"]);
+        }
+        serde_json::to_vec(&schema).unwrap_or_default()
+    }
+
+    /// Remove properties of the schema's root (`def` None) or of one of its `$defs`.
+    fn remove_properties(schema: &mut schemars::Schema, def: Option<&str>, names: &[&str]) {
+        let pointer = match def {
+            None => "/properties".to_string(),
+            Some(d) => format!("/$defs/{d}/properties"),
+        };
+        if let Some(props) = schema.pointer_mut(&pointer).and_then(|p| p.as_object_mut()) {
+            for n in names {
+                props.remove(*n);
+            }
+        }
+    }
+
+    fn remove_defs(schema: &mut schemars::Schema, names: &[&str]) {
+        if let Some(defs) = schema.get_mut("$defs").and_then(|d| d.as_object_mut()) {
+            for n in names {
+                defs.remove(*n);
+            }
+        }
     }
 
     impl EpisodeSet {
@@ -133,9 +228,10 @@ mod io {
         pub fn write(&self, path: &Path) -> Result<(), FormatError> {
             let mut out = McapOut::create(path, EPISODES_PROFILE, false)?;
             out.write_json_with_schema(DATASET_INFO, "vln.DatasetInfo", &dataset_info_schema(&self.info), STATIC_TIME_NS, &self.info)?;
+            let episode_schema = episode_schema(&self.episodes);
             for (k, ep) in self.episodes.iter().enumerate() {
                 let t = EPISODE_T0_NS + k as u64 * EPISODE_DT_NS;
-                out.write_json(EPISODE, "vln.Episode", t, ep)?;
+                out.write_json_with_schema(EPISODE, "vln.Episode", &episode_schema, t, ep)?;
                 let start = PoseInFrame { timestamp: Some(timestamp(t)), frame_id: WORLD_FRAME.into(), pose: Some(foxglove_pose(ep.start_position, ep.start_rotation)) };
                 out.write_proto(EPISODE_START, t, &start)?;
                 let goals: Vec<Point3> = ep.goals.iter().map(|g| g.position).collect();

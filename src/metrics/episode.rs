@@ -276,8 +276,9 @@ mod tests {
             reference_path: vec![p(1.0, 1.0), p(5.0, 1.0), p(9.0, 1.0)],
             locations: (0..=8).map(|i| p(1.0 + i as f64, 1.0)).collect(),
             info: EpisodeInfo { geodesic_distance: 8.0 },
-            instruction: Instruction { instruction_text: "go".into(), instruction_id: "i".into(), language: "en-US".into() },
+            instruction: Instruction { instruction_text: "go".into(), instruction_id: "i".into(), language: "en-US".into(), ..Default::default() },
             landmarks: vec![],
+            ..Default::default()
         }
     }
 

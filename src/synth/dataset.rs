@@ -279,8 +279,9 @@ pub fn build_split(
                 reference_path: reference_path.clone(),
                 locations: locations.clone(),
                 info: EpisodeInfo { geodesic_distance: t.geodesic },
-                instruction: Instruction { instruction_text: draft.text, instruction_id: format!("{}_{}_{lang}", split.split, id), language: lang.clone() },
+                instruction: Instruction { instruction_text: draft.text, instruction_id: format!("{}_{}_{lang}", split.split, id), language: lang.clone(), ..Default::default() },
                 landmarks: draft.landmarks,
+                ..Default::default()
             });
         }
     }
@@ -294,6 +295,7 @@ pub fn build_split(
         episode_count: episodes.len(),
         source: format!("vln-synth seed {}", plan.seed),
         action_space: split.action_space(),
+        instruction_vocab: None,
     };
     Ok(EpisodeSet { info, episodes })
 }

@@ -51,8 +51,9 @@ fn placement(scene: &str, p: crate::geometry::Point3, heading: f64) -> Episode {
         reference_path: vec![p],
         locations: vec![p],
         info: EpisodeInfo { geodesic_distance: 0.0 },
-        instruction: Instruction { instruction_text: String::new(), instruction_id: String::new(), language: "en-US".into() },
+        instruction: Instruction { instruction_text: String::new(), instruction_id: String::new(), language: "en-US".into(), ..Default::default() },
         landmarks: Vec::new(),
+        ..Default::default()
     }
 }
 

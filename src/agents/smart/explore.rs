@@ -166,8 +166,9 @@ fn walk_episode(scene: &str, start: Point3) -> Episode {
         reference_path: vec![start],
         locations: vec![start],
         info: EpisodeInfo { geodesic_distance: 0.0 },
-        instruction: Instruction { instruction_text: String::new(), instruction_id: String::new(), language: "en-US".into() },
+        instruction: Instruction { instruction_text: String::new(), instruction_id: String::new(), language: "en-US".into(), ..Default::default() },
         landmarks: Vec::new(),
+        ..Default::default()
     }
 }
 

@@ -570,8 +570,9 @@ mod tests {
             reference_path: vec![],
             locations: vec![],
             info: EpisodeInfo { geodesic_distance: 1.0 },
-            instruction: Instruction { instruction_text: text.into(), instruction_id: "i1".into(), language: language.into() },
+            instruction: Instruction { instruction_text: text.into(), instruction_id: "i1".into(), language: language.into(), ..Default::default() },
             landmarks: landmarks.iter().map(|n| Landmark { name: n.to_string(), co_occurring: vec![] }).collect(),
+            ..Default::default()
         }
     }
 
