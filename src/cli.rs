@@ -32,9 +32,13 @@ pub enum Command {
     /// One self-contained HTML page of a run: the summary with intervals, a sortable episode
     /// table, a top-down plot of every episode and the distributions.
     Report(ReportArgs),
-    /// Write a run in another tool's format (Foxglove MCAP).
+    /// Write a run in another tool's format (Foxglove MCAP, VLN-CE's predictions and stats), or
+    /// an episodes file in VLN-CE's dataset layout.
     #[command(subcommand)]
     Export(ExportCommand),
+    /// Read VLN-CE's episode files (R2R-CE or RxR-CE json.gz with its _gt.json.gz) into an
+    /// episodes file, every field kept (docs/format.md, "Importing VLN-CE episodes").
+    Import(ImportArgs),
     /// ONNX model tools.
     #[command(subcommand)]
     Models(ModelsCommand),
@@ -424,6 +428,76 @@ pub enum ExportCommand {
         #[arg(long)]
         no_views: bool,
     },
+    /// R2R-CE leaderboard predictions, one file per split:
+    /// {episode_id: [{position, heading, stop}, ...]} (`vln metrics` re-scores them).
+    #[command(name = "r2r-ce")]
+    R2rCe(VlnceExportArgs),
+    /// RxR-CE's JSON-lines predictions, one file per split: {instruction_id, path} (`vln
+    /// metrics` re-scores them).
+    #[command(name = "rxr-ce")]
+    RxrCe(VlnceExportArgs),
+    /// VLN-CE's stats_ckpt JSON per split: the means of distance_to_goal, success, spl, ndtw,
+    /// path_length, oracle_success and steps_taken.
+    Stats(VlnceExportArgs),
+    /// An episodes file in VLN-CE's dataset layout: {split}/{split}.json.gz and _gt.json.gz
+    /// (R2R-CE) or {split}/{split}_guide.json.gz and _guide_gt.json.gz (RxR-CE); `vln import`
+    /// reads it back equal in every field.
+    Episodes {
+        /// The episodes file (.mcap).
+        episodes: PathBuf,
+        /// The dataset folder to write into (the split's folder is made in it).
+        #[arg(long)]
+        out: PathBuf,
+        /// r2r-ce or rxr-ce (default: rxr-ce for rxr-ce episodes, else r2r-ce).
+        #[arg(long)]
+        layout: Option<String>,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct VlnceExportArgs {
+    /// The run folder.
+    pub run: PathBuf,
+    /// The folder to write into (default: RUN/vlnce).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Only this split, as dataset/split (default: every split of the run).
+    #[arg(long)]
+    pub split: Option<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// r2r-ce (VLNCEDatasetV1's layout) or rxr-ce (RxRVLNCEDatasetV1's).
+    pub layout: String,
+    /// The episodes file: {split}.json.gz (R2R-CE), {split}_guide.json.gz (RxR-CE), or one
+    /// `vln export episodes` wrote.
+    pub episodes: PathBuf,
+    /// The ground-truth file (default: <name>_gt.json.gz beside the episodes file).
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// The episodes file to write (.mcap).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Where the scene captures are (default: <out dir>/../scenes); an episode's capture is
+    /// <scenes>/<scene>.<profile>.mcap.
+    #[arg(long)]
+    pub scenes: Option<PathBuf>,
+    /// Languages to keep, as VLN-CE's EVAL.LANGUAGES (e.g. en-US,en-IN; `*`: all, the default).
+    #[arg(long, value_delimiter = ',')]
+    pub languages: Vec<String>,
+    /// Skip (and report) the episodes whose scene has no capture instead of failing.
+    #[arg(long)]
+    pub skip_missing_scenes: bool,
+    /// The dataset name written (default: the layout's).
+    #[arg(long)]
+    pub dataset: Option<String>,
+    /// The split name written (default: from the file name).
+    #[arg(long)]
+    pub split: Option<String>,
+    /// The captures' sensor profile (default: the dataset's name).
+    #[arg(long)]
+    pub profile: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]

@@ -33,6 +33,7 @@ mod episodes;
 mod eval;
 mod export;
 mod fidelity;
+mod import;
 mod landmarks;
 mod merge;
 mod metrics;
@@ -112,6 +113,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
         Command::Report(args) => report::report(args),
         Command::Fidelity(args) => fidelity::fidelity(args),
         Command::Export(cmd) => export::export(cmd),
+        Command::Import(args) => import::import(args),
         Command::Models(cmd) => models::models(cmd),
         Command::Table(args) => table::table(args),
         Command::Ablate(args) => ablate::ablate(args),

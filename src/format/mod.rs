@@ -9,5 +9,6 @@ pub mod manifest;
 pub mod mcap_io;
 pub mod error;
 pub mod validate;
+pub mod vlnce;
 
 pub use error::FormatError;

@@ -3,7 +3,9 @@
 //!
 //! Predictions are matched to episodes by what identifies an episode: vln's records carry
 //! (dataset, split, episode id), so another split's records never score against this file;
-//! VLN-CE's leaderboard files are per split and keyed by episode id alone.
+//! VLN-CE's leaderboard files are per split and keyed by episode id alone, RxR-CE's JSON lines
+//! by instruction id (`vln export r2r-ce` and `vln export rxr-ce` write both, see
+//! `run::export_vlnce`).
 
 use super::eval::EvalError;
 use crate::format::capture::SceneCapture;
@@ -23,8 +25,8 @@ pub enum PredictionsError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{}: holds no predictions", path.display())]
     Empty { path: PathBuf },
-    #[error("{}: neither VLN-CE prediction JSON ({json}) nor vln JSON lines ({jsonl})", path.display())]
-    Unreadable { path: PathBuf, json: String, jsonl: String },
+    #[error("{}: neither VLN-CE prediction JSON ({json}), RxR-CE prediction lines ({rxr}) nor vln JSON lines ({jsonl})", path.display())]
+    Unreadable { path: PathBuf, json: String, rxr: String, jsonl: String },
     #[error("{}: episode {episode}: {reason}", path.display())]
     Bad { path: PathBuf, episode: String, reason: String },
 }
@@ -45,12 +47,41 @@ pub enum Predictions {
     VlnCe(BTreeMap<String, EpisodeTrace>),
     /// vln's records: keyed by "dataset/split/episode_id".
     Vln(BTreeMap<String, EpisodeTrace>),
+    /// RxR-CE's `{"instruction_id", "path"}` lines: keyed by instruction id. The format has no
+    /// stop flag and keeps only the positions that changed: a path is read as ending in STOP
+    /// (as the RxR-Habitat leaderboard scores it), its steps as its moves.
+    Rxr(BTreeMap<String, EpisodeTrace>),
+}
+
+/// One line of RxR-CE's predictions.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RxrLine {
+    instruction_id: serde_json::Value,
+    path: Vec<[f64; 3]>,
+}
+
+fn rxr_lines(text: &str) -> Result<BTreeMap<String, EpisodeTrace>, String> {
+    let mut out = BTreeMap::new();
+    for (k, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let l: RxrLine = serde_json::from_str(line).map_err(|e| format!("line {}: {e}", k + 1))?;
+        let id = match &l.instruction_id {
+            serde_json::Value::String(s) => s.clone(),
+            serde_json::Value::Number(n) if n.is_u64() || n.is_i64() => n.to_string(),
+            other => return Err(format!("line {}: instruction_id {other} is neither an integer nor a string", k + 1)),
+        };
+        let trace = EpisodeTrace { steps: l.path.len().saturating_sub(1), positions: l.path, stop_called: true, collisions: None, snap_distances: Vec::new() };
+        if out.insert(id.clone(), trace).is_some() {
+            return Err(format!("line {}: instruction_id {id} has a path already", k + 1));
+        }
+    }
+    Ok(out)
 }
 
 impl Predictions {
     pub fn len(&self) -> usize {
         match self {
-            Predictions::VlnCe(m) | Predictions::Vln(m) => m.len(),
+            Predictions::VlnCe(m) | Predictions::Vln(m) | Predictions::Rxr(m) => m.len(),
         }
     }
 
@@ -58,16 +89,17 @@ impl Predictions {
         self.len() == 0
     }
 
-    fn key(&self, dataset: &str, split: &str, id: &str) -> String {
+    fn key(&self, dataset: &str, split: &str, ep: &crate::format::episodes::Episode) -> String {
         match self {
-            Predictions::VlnCe(_) => id.to_string(),
-            Predictions::Vln(_) => format!("{dataset}/{split}/{id}"),
+            Predictions::VlnCe(_) => ep.episode_id.clone(),
+            Predictions::Vln(_) => format!("{dataset}/{split}/{}", ep.episode_id),
+            Predictions::Rxr(_) => ep.instruction.instruction_id.clone(),
         }
     }
 
     fn map(&self) -> &BTreeMap<String, EpisodeTrace> {
         match self {
-            Predictions::VlnCe(m) | Predictions::Vln(m) => m,
+            Predictions::VlnCe(m) | Predictions::Vln(m) | Predictions::Rxr(m) => m,
         }
     }
 }
@@ -109,16 +141,22 @@ pub fn read_predictions(path: &Path) -> Result<Predictions, PredictionsError> {
         }
         Err(e) => e.to_string(),
     };
+    let rxr_err = match rxr_lines(&text) {
+        Ok(m) => return Ok(Predictions::Rxr(m)),
+        Err(e) => e,
+    };
     match results::io::read_records(path) {
         Ok(recs) if recs.is_empty() => Err(PredictionsError::Empty { path: path.to_path_buf() }),
         Ok(recs) => Ok(Predictions::Vln(recs.into_iter().map(|r| (r.key_string(), record_trace(r))).collect())),
-        Err(e) => Err(PredictionsError::Unreadable { path: path.to_path_buf(), json: json_err, jsonl: e.to_string() }),
+        Err(e) => Err(PredictionsError::Unreadable { path: path.to_path_buf(), json: json_err, rxr: rxr_err, jsonl: e.to_string() }),
     }
 }
 
 /// What re-scoring found.
 pub struct Rescored {
     pub rows: Vec<SummaryRow>,
+    /// The scored episodes, in the episodes file's order.
+    pub records: Vec<EpisodeRecord>,
     pub scored: usize,
     /// Episodes of the file without a prediction (not scored).
     pub missing: Vec<String>,
@@ -136,7 +174,7 @@ pub fn rescore(episodes_path: &Path, scenes_dir: &Path, predictions: &Path, scor
     let mut missing = Vec::new();
     let mut matched = std::collections::BTreeSet::new();
     for ep in &set.episodes {
-        let key = preds.key(&set.info.dataset, &set.info.split, &ep.episode_id);
+        let key = preds.key(&set.info.dataset, &set.info.split, ep);
         let Some(trace) = preds.map().get(&key) else {
             missing.push(ep.episode_id.clone());
             continue;
@@ -161,5 +199,5 @@ pub fn rescore(episodes_path: &Path, scenes_dir: &Path, predictions: &Path, scor
         records.push(rec);
     }
     let unmatched: Vec<String> = preds.map().keys().filter(|k| !matched.contains(*k)).cloned().collect();
-    Ok(Rescored { rows: results::summarize(&records, seed, resamples), scored: records.len(), missing, unmatched })
+    Ok(Rescored { rows: results::summarize(&records, seed, resamples), scored: records.len(), records, missing, unmatched })
 }
