@@ -21,3 +21,4 @@ mod store;
 mod tables;
 mod torch_export;
 mod trust;
+mod vlnce_io;
