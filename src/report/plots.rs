@@ -279,7 +279,7 @@ mod tests {
         let bars = vec![Bar { from: 0.0, to: 2.0, value: 5.0, label: "n=5".into() }, Bar { from: 2.0, to: 4.0, value: 1.0, label: String::new() }];
         let svg = bar_chart_svg("NE", "NE (m)", "episodes", &bars, None, (300, 200)).unwrap();
         assert!(svg.contains("n=5") && svg.contains("NE (m)"));
-        assert_eq!(svg.matches("<rect").count() >= 3, true); // background + 2 bars
+        assert!(svg.matches("<rect").count() >= 3, "background + 2 bars");
     }
 
     #[test]

@@ -146,7 +146,7 @@ pub fn merge_runs(dirs: &[PathBuf], out: Option<&Path>) -> Result<RunOutcome, Me
     if !duplicated.is_empty() {
         return Err(MergeError::Duplicated { count: duplicated.len(), keys: duplicated });
     }
-    let missing: Vec<String> = order.keys().filter(|k| !seen.contains(*k)).map(|k| results::key_string(k)).collect();
+    let missing: Vec<String> = order.keys().filter(|k| !seen.contains(*k)).map(results::key_string).collect();
     if !missing.is_empty() {
         return Err(MergeError::Missing { count: missing.len(), keys: missing });
     }
