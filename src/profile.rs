@@ -120,6 +120,77 @@ impl SensorProfile {
     }
 }
 
+/// A monocular RGB-D camera (monoVLN, seed 004): one forward view per observation, served from
+/// the capture's cube maps like the panorama's views. monoVLN Sec. 4.1 states the horizontal
+/// field of view per dataset (R2R-CE 90 degrees, RxR-CE 63 degrees) and Sec. 3.1 the action
+/// space (15-degree turns, 0.25 m steps); it states no image size and no sensor height, so those
+/// are the dataset's own (VLN-CE's task configs), which the captures were rendered with.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MonocularProfile {
+    /// The dataset profile it belongs to ("r2r-ce", "rxr-ce").
+    pub dataset: String,
+    pub hfov_deg: f64,
+    pub rgb_width: u32,
+    pub rgb_height: u32,
+    pub depth_width: u32,
+    pub depth_height: u32,
+    pub sensor_height: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MonocularError {
+    #[error("no monocular profile for dataset profile `{0}` (monoVLN states R2R-CE and RxR-CE only)")]
+    Unknown(String),
+    #[error("the monocular camera of `{dataset}` sits {want} m above the floor but the captures were rendered at {have} m: a cube map cannot serve another camera height")]
+    SensorHeight { dataset: String, want: f64, have: f64 },
+}
+
+impl MonocularProfile {
+    /// monoVLN Sec. 4.1: "The camera's FOV is 90 degrees" (R2R-CE), "63 degrees" (RxR-CE).
+    pub const R2R_HFOV_DEG: f64 = 90.0;
+    pub const RXR_HFOV_DEG: f64 = 63.0;
+
+    /// The monocular camera of a dataset profile (by its name).
+    pub fn for_dataset(profile: &SensorProfile) -> Result<Self, MonocularError> {
+        let hfov_deg = match profile.name.as_str() {
+            "r2r-ce" | "r2r" => Self::R2R_HFOV_DEG,
+            "rxr-ce" | "rxr" => Self::RXR_HFOV_DEG,
+            other => return Err(MonocularError::Unknown(other.to_string())),
+        };
+        let builtin = SensorProfile::by_name(&profile.name).ok_or_else(|| MonocularError::Unknown(profile.name.clone()))?;
+        let m = MonocularProfile {
+            dataset: builtin.name.clone(),
+            hfov_deg,
+            rgb_width: builtin.rgb_width,
+            rgb_height: builtin.rgb_height,
+            depth_width: builtin.depth_width,
+            depth_height: builtin.depth_height,
+            sensor_height: builtin.sensor_height,
+        };
+        m.check_serves(profile)?;
+        Ok(m)
+    }
+
+    /// Whether views of captures made with `profile` can be this camera: any heading, field of
+    /// view and size reproject from a cube map, the camera's height does not.
+    pub fn check_serves(&self, profile: &SensorProfile) -> Result<(), MonocularError> {
+        if (self.sensor_height - profile.sensor_height).abs() > 1e-6 {
+            return Err(MonocularError::SensorHeight { dataset: self.dataset.clone(), want: self.sensor_height, have: profile.sensor_height });
+        }
+        Ok(())
+    }
+
+    pub fn hfov(&self) -> f64 {
+        self.hfov_deg.to_radians()
+    }
+
+    /// Whether the dataset's own cameras are this one (then the replay's forward view is it).
+    pub fn same_camera(&self, profile: &SensorProfile) -> bool {
+        (self.hfov_deg - profile.hfov_deg).abs() < 1e-9
+            && (self.rgb_width, self.rgb_height, self.depth_width, self.depth_height) == (profile.rgb_width, profile.rgb_height, profile.depth_width, profile.depth_height)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,5 +211,21 @@ mod tests {
         let mut p = SensorProfile::r2r_ce();
         p.min_depth = 20.0;
         assert!(p.check().unwrap_err().contains("min_depth"));
+    }
+
+    #[test]
+    fn monocular_profiles_take_the_papers_fov_and_the_datasets_camera() {
+        let r2r = MonocularProfile::for_dataset(&SensorProfile::r2r_ce()).unwrap();
+        assert_eq!((r2r.hfov_deg, r2r.rgb_width, r2r.depth_width, r2r.sensor_height), (90.0, 224, 256, 1.25));
+        assert!(r2r.same_camera(&SensorProfile::r2r_ce()));
+        let rxr = MonocularProfile::for_dataset(&SensorProfile::rxr_ce()).unwrap();
+        assert_eq!((rxr.hfov_deg, rxr.sensor_height), (63.0, 0.88));
+        let mut other = SensorProfile::r2r_ce();
+        other.name = "robo-vln".into();
+        assert!(MonocularProfile::for_dataset(&other).unwrap_err().to_string().contains("robo-vln"));
+        let mut low = SensorProfile::r2r_ce();
+        low.sensor_height = 0.5;
+        let e = MonocularProfile::for_dataset(&low).unwrap_err().to_string();
+        assert!(e.contains("1.25") && e.contains("0.5"), "{e}");
     }
 }

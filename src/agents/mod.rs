@@ -9,6 +9,7 @@ pub mod control;
 pub mod episode;
 pub mod etpnav;
 pub mod fild;
+pub mod monovln;
 pub mod mvtopo;
 pub mod options;
 pub mod ovlmap;

@@ -1,0 +1,3 @@
+//! monoVLN (seed 004). Work in progress: the feature field.
+
+pub mod field;
