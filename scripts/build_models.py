@@ -48,6 +48,9 @@ SIZES = {
         ovl=dict(width=16, heads=2, ff=32, proj=16, state=16),
         ppo=dict(ch=[4, 4, 2], feat=16, emb=8, state=16),
         vel=dict(proj=16, emb=8, state=16),
+        sam=dict(ch=[4, 4, 8], neck=8, blocks=1),
+        bev=dict(width=4),
+        mae=dict(width=16, layers=1, heads=2, ff=32),
     ),
     "reference": dict(
         vit=dict(width=768, layers=12, heads=12, ff=3072, patch=32),  # CLIP ViT-B/32
@@ -68,6 +71,11 @@ SIZES = {
         # DD-PPO's ResNet-50 + 2-layer LSTM would be 7M+ of encoder alone; habitat's SimpleCNN + GRU
         ppo=dict(ch=[32, 64, 32], feat=512, emb=32, state=512),
         vel=dict(proj=256, emb=32, state=512),
+        # MobileSAM's TinyViT-5M as a conv stack of its stage widths (64, 128, 160) and its
+        # 256-channel neck; the paper gives no U-Net or view-encoder widths: these are choices
+        sam=dict(ch=[64, 128, 160], neck=256, blocks=2),
+        bev=dict(width=32),
+        mae=dict(width=384, layers=6, heads=6, ff=1536),
     ),
 }
 
@@ -890,6 +898,108 @@ def syn_ovl_velocity(g):
 
 
 # ---------------------------------------------------------------------------------------------
+# monoVLN (seed 004): MobileSAM image encoder, BEV waypoint predictor, IPC view encoder
+# ---------------------------------------------------------------------------------------------
+def build_mobilesam_image(g, c):
+    """Conv stand-in of MobileSAM's image encoder: stride 4, 2, 2 stages to the 64 x 64 grid, the
+    SAM neck (1x1 conv to 256, 3x3 conv), no attention."""
+    sc = c["sam"]
+    x = g.input("rgb", F32, ["N", 3, 1024, 1024])
+    a, b, d = sc["ch"]
+    y = g.relu(g.conv(x, 3, a, 4, stride=4, pad=0, bias=True))  # 256 x 256
+    y = g.relu(g.conv(y, a, b, 3, stride=2, bias=True))  # 128 x 128
+    y = g.relu(g.conv(y, b, d, 3, stride=2, bias=True))  # 64 x 64
+    for _ in range(sc["blocks"]):
+        y = g.op("Add", [y, g.relu(g.conv(y, d, d, 3, bias=True))])
+    y = g.conv(y, d, sc["neck"], 1, pad=0)
+    y = g.conv(y, sc["neck"], 256, 3) if sc["neck"] == 256 else g.conv(y, sc["neck"], 256, 1, pad=0)
+    g.output(y, "image_embeddings", F32, ["N", 256, 64, 64])
+
+
+def unet(g, x, w, out_ch):
+    """Two-level U-Net on 192 x 192: down 96, 48; up with skip concatenation."""
+    e1 = g.relu(g.conv(x, w, w, 3, bias=True))
+    e2 = g.relu(g.conv(e1, w, 2 * w, 3, stride=2, bias=True))  # 96
+    e3 = g.relu(g.conv(e2, 2 * w, 2 * w, 3, stride=2, bias=True))  # 48
+    u2 = g.op("Resize", [e3, "", g.fconst([1, 1, 2, 2])], mode="nearest")
+    d2 = g.relu(g.conv(g.op("Concat", [u2, e2], axis=1), 4 * w, 2 * w, 3, bias=True))
+    u1 = g.op("Resize", [d2, "", g.fconst([1, 1, 2, 2])], mode="nearest")
+    return g.conv(g.op("Concat", [u1, e1], axis=1), 3 * w, out_ch, 3, bias=True)
+
+
+def build_mono_bev_waypoint(g, c):
+    """Sec. 3.4: a first U-Net completes the BEV features, a second predicts the heatmap."""
+    w = c["bev"]["width"]
+    x = g.input("bev_features", F32, ["B", 256, 192, 192])
+    y = g.relu(g.conv(x, 256, w, 1, pad=0, bias=True))
+    y = g.relu(unet(g, y, w, w))  # completion
+    h = unet(g, y, w, 1)  # heatmap
+    g.output(g.op("Squeeze", [h, g.const([1])]), "heatmap", F32, ["B", 192, 192])
+
+
+def build_mono_view_encoder(g, c):
+    """Sec. 3.5: ViT tokens of 4 x 4 patches of the rendered map, masked tokens set to zero, a
+    [CLS] token, pre-LN blocks; the [CLS] token through a Linear to CLIP's 512."""
+    mc = c["mae"]
+    w = mc["width"]
+    x = g.input("feature_map", F32, ["N", 256, 32, 32])
+    m = g.input("token_mask", F32, ["N", 64])
+    t = g.conv(x, 256, w, 4, stride=4, pad=0, gain=1.0)
+    t = g.op("Transpose", [g.op("Reshape", [t, g.const([0, w, -1])])], perm=[0, 2, 1])  # (N,64,w)
+    keep = g.op("Unsqueeze", [g.op("Sub", [g.fconst(np.ones(1, np.float32)), m]), g.const([2])])
+    t = g.op("Add", [g.op("Mul", [t, keep]), g.randn((1, 64, w), 0.02, "pos")])
+    cls = g.randn((1, 1, w), 0.02, "cls")
+    shape = g.op("Concat", [g.batch_dim(x), g.const([1, w])], axis=0)
+    t = g.op("Concat", [g.op("Expand", [cls, shape]), t], axis=1)
+    for _ in range(mc["layers"]):
+        t = g.pre_ln_block(t, w, mc["heads"], mc["ff"], g.gelu)
+    tok = g.op("Squeeze", [g.op("Slice", [g.layernorm(t, w), g.const([0]), g.const([1]), g.const([1])]), g.const([1])])
+    g.output(g.linear(tok, w, 512), "view_features", F32, ["N", 512])
+
+
+SYN_MONO = dict(ring=2.0, ring_width=0.75, obs_gain=6.0, ring_gain=3.0)
+
+
+def syn_mobilesam_image(g):
+    """Each 16 x 16 block's palette membership (as clip_image's, per cell), in channels 0..P-1."""
+    x = g.input("rgb", F32, ["N", 3, 1024, 1024])
+    m = palette_membership(g, unnormalise(g, x, IMNET_MEAN, IMNET_STD), 16)  # (N,4096,P)
+    m = g.op("Reshape", [g.op("Transpose", [m], perm=[0, 2, 1]), g.const([0, P, 64, 64])])
+    g.output(g.op("Conv", [m, g.fconst(SEM_MAP_256)], kernel_shape=[1, 1]), "image_embeddings", F32, ["N", 256, 64, 64])
+
+
+SEM_MAP_256 = np.zeros((256, P, 1, 1), np.float32)
+SEM_MAP_256[np.arange(P), np.arange(P), 0, 0] = 1.0
+
+
+def syn_mono_bev_waypoint(g):
+    """Observed cells (the features' sum is the rendered opacity), smoothed over 0.45 m, on a
+    ring prior around `ring` metres: waypoints go to observed ground about 2 m away. It cannot
+    tell floor from furniture tops: nothing here knows heights."""
+    k = SYN_MONO
+    x = g.input("bev_features", F32, ["B", 256, 192, 192])
+    obs = g.op("ReduceSum", [x, g.const([1])], keepdims=1)  # (B,1,192,192)
+    obs = g.op("AveragePool", [obs], kernel_shape=[9, 9], strides=[1, 1], pads=[4, 4, 4, 4], count_include_pad=1)
+    r = np.hypot(np.arange(192) + 0.5 - 96, (np.arange(192) + 0.5 - 96)[:, None]) * 0.05
+    prior = (-((r - k["ring"]) / k["ring_width"]) ** 2).astype(np.float32)[None, None]
+    h = g.op("Add", [g.op("Mul", [obs, g.fconst(k["obs_gain"])]), g.fconst(prior * k["ring_gain"])])
+    g.output(g.op("Squeeze", [h, g.const([1])]), "heatmap", F32, ["B", 192, 192])
+
+
+def syn_mono_view_encoder(g):
+    """clip_image's formula over the rendered map: the concept shares of the unmasked tokens'
+    channels 0..P-1 (the palette memberships the field carries), times the concept directions."""
+    x = g.input("feature_map", F32, ["N", 256, 32, 32])
+    m = g.input("token_mask", F32, ["N", 64])
+    t = g.op("AveragePool", [x], kernel_shape=[4, 4], strides=[4, 4])
+    t = g.op("Transpose", [g.op("Reshape", [t, g.const([0, 256, 64])])], perm=[0, 2, 1])  # (N,64,256)
+    keep = g.op("Unsqueeze", [g.op("Sub", [g.fconst(np.ones(1, np.float32)), m]), g.const([2])])
+    hist = g.op("ReduceSum", [g.op("Mul", [t, keep]), g.const([1])], keepdims=0)  # (N,256)
+    hist = cut(g, hist, 0, P)  # an all-masked view gives zeros (l2norm guards the division)
+    g.output(g.l2norm(g.linear_w(hist, E512)), "view_features", F32, ["N", 512])
+
+
+# ---------------------------------------------------------------------------------------------
 # The model set
 # ---------------------------------------------------------------------------------------------
 # (file stem, contract, variant, tokenizer, real builder, synthetic builder)
@@ -931,6 +1041,12 @@ MODELS = [
      lambda g, c: build_ovl_waypoint(g, c, "rgbd"), lambda g: syn_ovl_waypoint(g, "rgbd")),
     ("pointgoal_policy", "pointgoal_policy", "", None, build_pointgoal_policy, syn_pointgoal_policy),
     ("ovl_velocity", "ovl_velocity", "", None, build_ovl_velocity, syn_ovl_velocity),
+    # monoVLN: appended last, as OVL-MAP's, so every seed above stays
+    ("mobilesam_image", "mobilesam_image", "", None, build_mobilesam_image, syn_mobilesam_image),
+    ("mono_bev_waypoint", "mono_bev_waypoint", "", None, build_mono_bev_waypoint, syn_mono_bev_waypoint),
+    ("mono_view_encoder", "mono_view_encoder", "ipc", None, build_mono_view_encoder, syn_mono_view_encoder),
+    # Table 1's rows without IPC: a view encoder trained without the reconstruction task
+    ("mono_view_encoder_plain", "mono_view_encoder", "plain", None, build_mono_view_encoder, syn_mono_view_encoder),
 ]
 
 

@@ -40,6 +40,7 @@ pub const AGENTS: &[&AgentSpec] = &[
     &super::fild::AGENT,
     &super::ovlmap::AGENT,
     &super::smart::AGENT,
+    &super::monovln::AGENT,
 ];
 
 pub fn find(name: &str) -> Option<&'static AgentSpec> {

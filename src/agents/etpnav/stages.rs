@@ -245,44 +245,56 @@ impl NodeEncoderStage for PanoramaNodeEncoder {
         step.timings.add(Stage::Encoders, t0.elapsed());
         let t1 = Instant::now();
         // the planner's counter-clockwise order
-        let rgb = cw_to_cc(&rgb_cw);
+        let rgb: Vec<Vec<f32>> = cw_to_cc(&rgb_cw).iter().map(|f| f.as_f32().unwrap_or(&[]).to_vec()).collect();
         let depth: Vec<Vec<f32>> = cw_to_cc(&depth_cw).iter().map(|f| spatial_mean(f)).collect();
-        let tokens = panorama_tokens(wps);
-        let mut r: Vec<f32> = Vec::new();
-        let mut d: Vec<f32> = Vec::new();
-        let mut a: Vec<f32> = Vec::new();
-        let mut types: Vec<i64> = Vec::new();
-        for tok in &tokens {
-            r.extend_from_slice(rgb[tok.view_cc].as_f32().unwrap_or(&[]));
-            d.extend_from_slice(&depth[tok.view_cc]);
-            a.extend_from_slice(&tok.angle);
-            types.push(tok.nav_type);
-        }
-        let l = types.len();
-        let rd = r.len() / l.max(1);
-        let dd = d.len() / l.max(1);
-        let t = |x: Result<Tensor, crate::models::ModelError>| x.map_err(model_err);
-        let inputs = [
-            ("rgb", t(Tensor::f32(vec![1, l, rd], r))?),
-            ("depth", t(Tensor::f32(vec![1, l, dd], d))?),
-            ("angle", t(Tensor::f32(vec![1, l, 4], a))?),
-            ("nav_types", t(Tensor::i64(vec![1, l], types))?),
-            ("lengths", t(Tensor::i64(vec![1], vec![l as i64]))?),
-        ];
-        let refs: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
-        let out = self.panorama.run_one(&refs, "pano_embeds").map_err(model_err)?;
-        let data = out.as_f32().unwrap_or(&[]);
-        let dim = data.len() / l.max(1);
-        let mut mean = vec![0f32; dim];
-        for k in 0..l {
-            for (m, v) in mean.iter_mut().zip(&data[k * dim..(k + 1) * dim]) {
-                *m += v / l as f32;
-            }
-        }
-        let cands = (0..wps.len()).map(|k| data[k * dim..(k + 1) * dim].to_vec()).collect();
+        let (mean, cands) = encode_panorama(&self.panorama, &rgb, &depth, wps)?;
         step.timings.add(Stage::Panorama, t1.elapsed());
         Ok((mean, cands))
     }
+}
+
+/// ETPNav's panorama encoder over per-view features, counter-clockwise from straight ahead
+/// (`rgb` 512 and pooled `depth` 128 per view): the tokens of [`panorama_tokens`], the node
+/// feature as their mean and each waypoint's candidate token as its ghost feature. Pipelines
+/// whose views come from elsewhere (monoVLN's rendered ones) feed it their own features.
+pub fn encode_panorama(panorama: &Model, rgb: &[Vec<f32>], depth: &[Vec<f32>], wps: &[Waypoint]) -> Result<(Vec<f32>, Vec<Vec<f32>>), AgentError> {
+    if rgb.len() != NUM_VIEWS || depth.len() != NUM_VIEWS {
+        return Err(AgentError::Failed(format!("panorama encoder: {} rgb and {} depth views, expected {NUM_VIEWS}", rgb.len(), depth.len())));
+    }
+    let tokens = panorama_tokens(wps);
+    let mut r: Vec<f32> = Vec::new();
+    let mut d: Vec<f32> = Vec::new();
+    let mut a: Vec<f32> = Vec::new();
+    let mut types: Vec<i64> = Vec::new();
+    for tok in &tokens {
+        r.extend_from_slice(&rgb[tok.view_cc]);
+        d.extend_from_slice(&depth[tok.view_cc]);
+        a.extend_from_slice(&tok.angle);
+        types.push(tok.nav_type);
+    }
+    let l = types.len();
+    let rd = r.len() / l.max(1);
+    let dd = d.len() / l.max(1);
+    let t = |x: Result<Tensor, crate::models::ModelError>| x.map_err(model_err);
+    let inputs = [
+        ("rgb", t(Tensor::f32(vec![1, l, rd], r))?),
+        ("depth", t(Tensor::f32(vec![1, l, dd], d))?),
+        ("angle", t(Tensor::f32(vec![1, l, 4], a))?),
+        ("nav_types", t(Tensor::i64(vec![1, l], types))?),
+        ("lengths", t(Tensor::i64(vec![1], vec![l as i64]))?),
+    ];
+    let refs: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
+    let out = panorama.run_one(&refs, "pano_embeds").map_err(model_err)?;
+    let data = out.as_f32().unwrap_or(&[]);
+    let dim = data.len() / l.max(1);
+    let mut mean = vec![0f32; dim];
+    for k in 0..l {
+        for (m, v) in mean.iter_mut().zip(&data[k * dim..(k + 1) * dim]) {
+            *m += v / l as f32;
+        }
+    }
+    let cands = (0..wps.len()).map(|k| data[k * dim..(k + 1) * dim].to_vec()).collect();
+    Ok((mean, cands))
 }
 
 /// No features (the oracle planner reads none).

@@ -307,18 +307,22 @@ impl FeatureField {
         r
     }
 
-    /// Front-to-back alpha compositing of sorted splats into `r`.
+    /// Front-to-back alpha compositing of sorted splats into `r`. Features accumulate pixel by
+    /// pixel (all channels of a pixel together, then one transpose to (C, H, W)): a splat
+    /// touches few pixels but every channel.
     fn composite(&self, splats: &mut [Splat], r: &mut Rendered) {
         splats.sort_by(|a, b| a.key.total_cmp(&b.key).then(a.index.cmp(&b.index)));
         let (w, h, c) = (r.width as i64, r.height as i64, self.channels);
         let plane = r.width * r.height;
         let mut t = vec![1f64; plane];
         let mut depth = vec![0f64; plane];
+        let mut acc = vec![0f32; plane * c];
         for s in splats.iter() {
             let radius = (3.0 * s.var.sqrt()).ceil() as i64;
             // pixel k covers [k, k + 1); its centre is k + 0.5
-            let (u0, u1) = (((s.u - 0.5).floor() as i64 - radius).max(0), ((s.u - 0.5).floor() as i64 + radius + 1).min(w - 1));
-            let (v0, v1) = (((s.v - 0.5).floor() as i64 - radius).max(0), ((s.v - 0.5).floor() as i64 + radius + 1).min(h - 1));
+            let (cu, cv) = ((s.u - 0.5).floor() as i64, (s.v - 0.5).floor() as i64);
+            let (u0, u1) = ((cu - radius).max(0), (cu + radius + 1).min(w - 1));
+            let (v0, v1) = ((cv - radius).max(0), (cv + radius + 1).min(h - 1));
             if u0 > u1 || v0 > v1 {
                 continue;
             }
@@ -334,11 +338,11 @@ impl FeatureField {
                     if alpha < ALPHA_MIN {
                         continue;
                     }
-                    let wgt = t[px] * alpha;
-                    for (k, &fk) in feat.iter().enumerate() {
-                        r.features[k * plane + px] += (wgt * fk as f64) as f32;
+                    let wgt = (t[px] * alpha) as f32;
+                    for (a, &fk) in acc[px * c..(px + 1) * c].iter_mut().zip(feat) {
+                        *a += wgt * fk;
                     }
-                    depth[px] += wgt * s.key;
+                    depth[px] += t[px] * alpha * s.key;
                     t[px] *= 1.0 - alpha;
                 }
             }
@@ -347,6 +351,9 @@ impl FeatureField {
             let a = 1.0 - t[px];
             r.alpha[px] = a as f32;
             r.depth[px] = if a > 0.0 { (depth[px] / a) as f32 } else { 0.0 };
+            for k in 0..c {
+                r.features[k * plane + px] = acc[px * c + k];
+            }
         }
     }
 }

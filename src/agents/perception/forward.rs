@@ -35,11 +35,18 @@ struct StoreContext {
 
 impl ForwardView {
     pub fn new(env: &mut ReplayEnv, bucket_deg: f64) -> Result<Self, AgentError> {
-        let pose = env.pose();
+        Self::at_offset(env, bucket_deg, 0.0)
+    }
+
+    /// The view at the agent's heading plus `offset` radians (a panorama's other views, as a
+    /// panoramic camera would take them without turning), snapped like the forward one.
+    pub fn at_offset(env: &mut ReplayEnv, bucket_deg: f64, offset: f64) -> Result<Self, AgentError> {
+        let mut pose = env.pose();
+        pose.heading = wrap_angle(pose.heading + offset);
         let per_turn = (360.0 / bucket_deg).round() as i32;
         let bucket = ((pose.heading.to_degrees() / bucket_deg).round() as i32).rem_euclid(per_turn);
         let heading = wrap_angle((bucket as f64 * bucket_deg).to_radians());
-        let obs = env.observe(wrap_angle(heading - pose.heading), Channels::Both)?;
+        let obs = env.observe(wrap_angle(heading - env.pose().heading), Channels::Both)?;
         let profile = env.profile();
         let depth_m = obs.depth.iter().map(|&d| depth_metres(profile, d)).collect();
         let store_ns = env.exact().is_none().then(|| StoreContext { capture: env.capture().path().display().to_string(), per_turn });
