@@ -11,6 +11,7 @@ mod landmarks;
 mod support;
 mod metrics;
 mod models;
+mod monovln;
 mod ovlmap;
 mod pipelines;
 mod report;
