@@ -479,6 +479,19 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 40)]
         samples: usize,
     },
+    /// monoVLN's Table 6 on this machine: milliseconds per plan of MobileSAM, the waypoint
+    /// module (field update, BEV rendering and prediction), the views (panorama rendering and
+    /// encoding) and the planner, from a `vln eval` run of a monovln config, beside the paper's
+    /// GPU rows; and the feature field's largest size per episode.
+    Monovln {
+        #[arg(long, default_value = "configs/monovln.toml")]
+        config: PathBuf,
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Episodes per split (default: all of the config's).
+        #[arg(long)]
+        limit: Option<usize>,
+    },
     /// Time `vln eval` runs of configs (wall time, episodes per second).
     Eval {
         configs: Vec<PathBuf>,

@@ -118,6 +118,7 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 let _ = std::fs::remove_dir_all(&dir);
             }
         }
+        BenchCommand::Monovln { config, threads, limit } => monovln(&config, threads, limit)?,
         BenchCommand::Grid => {
             for line in vln::maps::grid_bench::measure() {
                 outln!("{line}");
@@ -401,3 +402,34 @@ fn geodesic(files: &[PathBuf], scenes: Option<&Path>, points: usize, seed: u64, 
     }
     Ok(())
 }
+
+/// Table 6 from a run's `agent_stats.timings` (seconds per plan; a UAP re-plan is a plan).
+fn monovln(config: &Path, threads: Option<usize>, limit: Option<usize>) -> anyhow::Result<()> {
+    let cfg = vln::run::EvalConfig::load(config)?;
+    let dir = tempfile_dir()?;
+    let opts = vln::run::eval::RunOptions { threads, limit, out: Some(dir.clone()), ..Default::default() };
+    let o = vln::run::eval::run_eval(&cfg, &opts, &vln::run::progress::Silent)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = &o.summary;
+    let t = &s.agent_stats["timings"];
+    if s.agent != "monovln" || t.is_null() {
+        anyhow::bail!("{}: agent `{}` is not monovln (no monoVLN timings)", config.display(), s.agent);
+    }
+    let ms = |k: &str| t["seconds_per_plan"][k].as_f64().unwrap_or(0.0) * 1e3;
+    let (b, w, v, p) = (ms("backbone"), ms("waypoint"), ms("view"), ms("planner"));
+    let on = s.runtime.as_ref().map_or("-", |r| r.execution_provider.as_str());
+    outln!("| where | backbone | waypoint | view | planner | total |\n|---|---:|---:|---:|---:|---:|");
+    outln!("| this machine ({} threads, {on}; {} plans over {} episodes) | {b:.0} ms | {w:.0} ms | {v:.0} ms | {p:.1} ms | {:.0} ms |", s.threads, t["plans"], s.episodes_run, b + w + v + p);
+    if let Ok(papers) = vln::report::paper::load_dir(&vln::report::paper::default_dir()) {
+        if let Some(table) = vln::report::paper::find_paper(&papers, "monovln").ok().and_then(|p| vln::report::paper::find_table(p, "6").ok()) {
+            for r in &table.rows {
+                let g = |m: &str| r.value("all", m).map_or("–".to_string(), |x| format!("{x:.0} ms"));
+                outln!("| paper: {} | {} | {} | {} | {} | {} |", r.method, g("backbone_ms"), g("waypoint_ms"), g("view_ms"), g("planner_ms"), g("total_ms"));
+            }
+        }
+    }
+    let f = &t["field_per_episode"];
+    outln!("\nfeature field at the end of an episode: at most {} points, {:.1} MB (mean {:.1} MB); models {}", f["points_max"], f["bytes_max"].as_f64().unwrap_or(0.0) / 1e6, f["bytes_mean"].as_f64().unwrap_or(0.0) / 1e6, s.agent_stats["models"].as_str().unwrap_or("-"));
+    Ok(())
+}
+
