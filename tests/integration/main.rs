@@ -12,6 +12,7 @@ mod landmarks;
 mod support;
 mod metrics;
 mod models;
+mod monovln;
 mod ovlmap;
 mod pipelines;
 mod report;
