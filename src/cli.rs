@@ -14,6 +14,9 @@ pub struct Cli {
 pub enum Command {
     /// Generate the procedural scenes, their captures and the episodes of a plan.
     Synth(SynthArgs),
+    /// Record a scene capture from a scene mesh (glTF/GLB) without Habitat: navigability
+    /// built from the mesh, the lattice's cube maps ray cast through a BVH.
+    Record(RecordArgs),
     /// Inspect and check episodes files and scene captures.
     #[command(subcommand)]
     Episodes(EpisodesCommand),
@@ -245,6 +248,91 @@ pub struct SynthArgs {
     /// Write only the scene captures (the episodes files are committed).
     #[arg(long)]
     pub captures_only: bool,
+    /// Where each scene's GLB goes (`<scene_id>.glb`: geometry and rendered colours, the
+    /// input `vln record` is checked with); default: beside the captures, <out>/scenes.
+    #[arg(long, conflicts_with = "no_meshes")]
+    pub meshes: Option<PathBuf>,
+    /// Write no GLB.
+    #[arg(long)]
+    pub no_meshes: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RecordDataset {
+    #[value(name = "r2r-ce")]
+    R2rCe,
+    #[value(name = "rxr-ce")]
+    RxrCe,
+}
+
+impl RecordDataset {
+    pub fn profile(self) -> vln::profile::SensorProfile {
+        match self {
+            RecordDataset::R2rCe => vln::profile::SensorProfile::r2r_ce(),
+            RecordDataset::RxrCe => vln::profile::SensorProfile::rxr_ce(),
+        }
+    }
+}
+
+/// The recorder's settings (`vln record` and `vln bench record`).
+#[derive(Debug, Args)]
+pub struct RecordSettings {
+    /// Sensor and agent profile (cameras, agent radius and height).
+    #[arg(long, value_enum, default_value = "r2r-ce")]
+    pub dataset: RecordDataset,
+    /// The file's up axis: y (glTF, HM3D) or z (Matterport3D's .glb).
+    #[arg(long, value_enum, default_value = "y")]
+    pub up: vln::record::mesh::UpAxis,
+    /// Navigability map cell, metres.
+    #[arg(long, default_value_t = 0.05)]
+    pub navmap_resolution: f64,
+    /// Observation lattice spacing, metres.
+    #[arg(long, default_value_t = 0.5)]
+    pub lattice_spacing: f64,
+    /// Cube face size, pixels.
+    #[arg(long, default_value_t = 256)]
+    pub face_size: u32,
+    /// Step height the agent climbs, metres (habitat-sim's agent_max_climb).
+    #[arg(long, default_value_t = 0.2)]
+    pub max_climb: f64,
+    /// Steepest walkable slope, degrees (habitat-sim's agent_max_slope).
+    #[arg(long, default_value_t = 45.0)]
+    pub max_slope: f64,
+    /// Smallest connected walkable region that makes a floor, m².
+    #[arg(long, default_value_t = 2.0)]
+    pub min_floor_area: f64,
+}
+
+impl RecordSettings {
+    pub fn options(&self, scene_id: &str) -> vln::record::RecordOptions {
+        let mut o = vln::record::RecordOptions::new(scene_id, self.dataset.profile());
+        o.up = self.up;
+        o.navmap_resolution = self.navmap_resolution;
+        o.lattice_spacing = self.lattice_spacing;
+        o.face_size = self.face_size;
+        o.max_climb = self.max_climb;
+        o.max_slope_deg = self.max_slope;
+        o.min_floor_area = self.min_floor_area;
+        o
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// The scene mesh (.glb or .gltf).
+    #[arg(long)]
+    pub mesh: PathBuf,
+    /// The capture to write (`<scene_id>.<profile>.mcap` is what episodes files look for).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The scene id episodes refer to (default: the mesh file's stem).
+    #[arg(long)]
+    pub scene_id: Option<String>,
+    #[command(flatten)]
+    pub settings: RecordSettings,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -509,6 +597,31 @@ pub enum BenchCommand {
     },
     /// OVL-MAP's grid map: time of one update and memory of a walk at 3 cm over 25 x 25 m.
     Grid,
+    /// Record a synthetic scene's GLB and compare with its synthetic capture (navmap IoU,
+    /// RGB pixels within 2/255, depth error), and time the recorder (lattice nodes per second),
+    /// also on the GLB subdivided into more triangles.
+    Record {
+        #[arg(long, default_value = "configs/synth.toml")]
+        plan: PathBuf,
+        #[arg(long, default_value = "synth_s04")]
+        scene: String,
+        /// The scene's synthetic capture (default: synthesized under --out).
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        #[arg(long, default_value = "target/bench-record")]
+        out: PathBuf,
+        /// Compare at most this many common lattice nodes, spread over the lattice (0: all).
+        #[arg(long, default_value_t = 0)]
+        nodes: usize,
+        /// Cut each patch of the GLB into N x N quads, one recording per value (1: as `vln
+        /// synth` writes it).
+        #[arg(long, value_delimiter = ',', default_value = "1")]
+        subdivide: Vec<u32>,
+        #[command(flatten)]
+        settings: RecordSettings,
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Rays per second of the synth renderer on one thread.
     Render {
         #[arg(long, default_value_t = 40)]

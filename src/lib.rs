@@ -17,6 +17,7 @@ pub mod metrics;
 pub mod models;
 pub mod nav;
 pub mod profile;
+pub mod record;
 pub mod report;
 pub mod results;
 pub mod run;

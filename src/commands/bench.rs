@@ -123,6 +123,9 @@ pub fn bench(cmd: BenchCommand) -> anyhow::Result<ExitStatus> {
                 outln!("{line}");
             }
         }
+        BenchCommand::Record { plan, scene, reference, out, nodes, subdivide, settings, threads } => {
+            super::record::bench(&plan, &scene, reference.as_deref(), &out, nodes, &subdivide, &settings, threads)?;
+        }
         BenchCommand::Render { cubes, size } => {
             let (count, secs, mrays) = vln::synth::render::bench_rays(cubes, size);
             outln!("{count} cubes of 6 x {size}^2 in {secs:.2} s on one thread: {mrays:.2} M rays/s (best of 3)");

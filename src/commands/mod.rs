@@ -38,6 +38,7 @@ mod merge;
 mod metrics;
 mod models;
 mod progress;
+mod record;
 mod regress;
 mod report;
 mod synth;
@@ -102,6 +103,7 @@ pub fn check_run_overrides(threads: Option<usize>, limit: Option<usize>) -> Resu
 pub fn run(cli: Cli) -> anyhow::Result<ExitStatus> {
     match cli.command {
         Command::Synth(args) => synth::synth(args),
+        Command::Record(args) => record::record(args),
         Command::Episodes(cmd) => episodes::episodes(cmd),
         Command::Bench(cmd) => bench::bench(cmd),
         Command::Eval(args) => eval::eval(args),

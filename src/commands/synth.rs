@@ -21,10 +21,17 @@ pub fn synth(args: SynthArgs) -> anyhow::Result<ExitStatus> {
         bar.inc(1);
     })?;
     bar.finish_and_clear();
+    let meshes = if args.no_meshes || args.episodes_only {
+        Vec::new()
+    } else {
+        let dir = args.meshes.clone().unwrap_or_else(|| args.out.join("scenes"));
+        vln::synth::dataset::write_meshes(&plan, &dir)?
+    };
     outln!(
-        "synth: {} scene captures ({} lattice nodes), {} episodes files ({} episodes) under {} in {:.1} s",
+        "synth: {} scene captures ({} lattice nodes), {} scene meshes, {} episodes files ({} episodes) under {} in {:.1} s",
         report.captures.len(),
         report.lattice_nodes,
+        meshes.len(),
         report.episode_files.len(),
         report.episodes,
         args.out.display(),

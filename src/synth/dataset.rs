@@ -34,6 +34,8 @@ pub enum SynthError {
     Scene { scene: String, reason: String },
     #[error("split {dataset}/{split}: only {found} of {wanted} trajectories in the distance range {min}-{max} m could be sampled")]
     TooFewTrajectories { dataset: String, split: String, found: usize, wanted: usize, min: f64, max: f64 },
+    #[error(transparent)]
+    Mesh(#[from] super::mesh::MeshWriteError),
     #[error("split {dataset}/{split}: its source split {from}/{split} was not built before it")]
     NoSource { dataset: String, split: String, from: String },
 }
@@ -378,6 +380,30 @@ pub enum Outputs {
 }
 
 /// Build everything the plan names under `out`.
+/// Where `vln synth` writes a scene's GLB: `<dir>/<scene_id>.glb`, one per scene whatever
+/// its profiles (the geometry is the same).
+pub fn mesh_path(dir: &Path, scene_id: &str) -> PathBuf {
+    dir.join(format!("{scene_id}.glb"))
+}
+
+/// The layout `build_scene` generates for a scene of the plan.
+pub fn plan_layout(plan: &SynthPlan, scene_id: &str) -> SceneLayout {
+    generate_layout(scene_id, derive_seed(plan.seed, scene_id), &plan.apartment.options())
+}
+
+/// Write every scene of the plan as a GLB under `dir` (geometry and rendered colours, see
+/// `synth::mesh`), so `vln record` can be checked against the captures.
+pub fn write_meshes(plan: &SynthPlan, dir: &Path) -> Result<Vec<PathBuf>, SynthError> {
+    let scenes: BTreeSet<String> = plan.captures().into_iter().map(|(s, _)| s).collect();
+    let mut out = Vec::new();
+    for scene_id in scenes {
+        let path = mesh_path(dir, &scene_id);
+        super::mesh::write_glb(&render::RenderScene::new(&plan_layout(plan, &scene_id)), &path, 1)?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
 pub fn synthesize(plan: &SynthPlan, out: &Path, outputs: Outputs, on_scene: &dyn Fn(&str)) -> Result<SynthReport, SynthError> {
     let captures = outputs != Outputs::Episodes;
     let mut report = SynthReport::default();

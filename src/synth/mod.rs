@@ -5,6 +5,7 @@ pub mod exact;
 pub mod generate;
 pub mod instructions;
 pub mod layout;
+pub mod mesh;
 pub mod plan;
 pub mod rasterize;
 pub mod render;

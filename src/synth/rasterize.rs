@@ -90,7 +90,7 @@ fn components(map: &NavMap) -> (Vec<u32>, Vec<usize>) {
     (label, sizes)
 }
 
-fn keep_largest_component(map: &mut NavMap) {
+pub(crate) fn keep_largest_component(map: &mut NavMap) {
     let (label, sizes) = components(map);
     // First largest in row-major order: deterministic on ties.
     let Some(best) = (0..sizes.len()).max_by(|&a, &b| sizes[a].cmp(&sizes[b]).then(b.cmp(&a))) else { return };
@@ -177,55 +177,79 @@ pub fn nav_graph(layout: &SceneLayout, map: &NavMap) -> NavGraph {
     // would be closer than VP_SPACING to an existing one.
     let clr = clearance(map);
     for room in &layout.rooms {
-        let mut cells = Vec::new();
-        for row in 0..map.height {
-            for col in 0..map.width {
-                let i = map.index(col, row);
-                if map.cells[i] == 0 {
-                    continue;
-                }
-                let [x, z] = map.cell_center(col, row);
-                if room.contains(x, z) {
-                    cells.push(i);
-                }
-            }
-        }
-        if cells.is_empty() {
-            continue;
-        }
-        let max_clr = cells.iter().map(|&i| clr[i]).fold(0.0, f64::max);
-        let thresh = (0.6 * max_clr).min(0.45);
-        let cand: Vec<[f64; 2]> = cells
-            .iter()
-            .filter(|&&i| clr[i] >= thresh)
-            .map(|&i| map.cell_center(i % map.width, i / map.width))
-            .collect();
         let centre = [(room.min[0] + room.max[0]) / 2.0, (room.min[1] + room.max[1]) / 2.0];
-        let first = cells
-            .iter()
-            .copied()
-            .min_by(|&a, &b| {
-                let (pa, pb) = (map.cell_center(a % map.width, a / map.width), map.cell_center(b % map.width, b / map.width));
-                // Most clearance (capped, so the middle of a big room doesn't win by default), then nearest the centre.
-                clr[b].min(0.8).total_cmp(&clr[a].min(0.8)).then(dist(pa, centre).total_cmp(&dist(pb, centre)))
-            })
-            .map(|i| map.cell_center(i % map.width, i / map.width));
-        let Some(first) = first else { continue };
-        pts.push(first);
-        loop {
-            let mut best: Option<([f64; 2], f64)> = None;
-            for &c in &cand {
-                let d = pts.iter().map(|&q| dist(q, c)).fold(f64::INFINITY, f64::min);
-                if best.is_none_or(|(_, bd)| d > bd) {
-                    best = Some((c, d));
-                }
+        sample_region(map, &clr, |x, z| room.contains(x, z), centre, &mut pts);
+    }
+    finish_graph(map, pts)
+}
+
+/// The graph of a map alone (no rooms or doors known, as for a recorded mesh): the whole free
+/// space sampled as one region, from its most open cell nearest the map's centre, then
+/// bridged and joined as `nav_graph` does.
+pub fn nav_graph_of_map(map: &NavMap) -> NavGraph {
+    if map.cells.len() != map.width * map.height || map.free_count() == 0 {
+        return NavGraph::default();
+    }
+    let clr = clearance(map);
+    let centre = map.cell_center(map.width / 2, map.height / 2);
+    let mut pts = Vec::new();
+    sample_region(map, &clr, |_, _| true, centre, &mut pts);
+    finish_graph(map, pts)
+}
+
+/// The most open cell of a region first, then farthest-point sampling until every new point
+/// would be closer than VP_SPACING to an existing one.
+fn sample_region(map: &NavMap, clr: &[f64], contains: impl Fn(f64, f64) -> bool, centre: [f64; 2], pts: &mut Vec<[f64; 2]>) {
+    let mut cells = Vec::new();
+    for row in 0..map.height {
+        for col in 0..map.width {
+            let i = map.index(col, row);
+            if map.cells[i] == 0 {
+                continue;
             }
-            match best {
-                Some((c, d)) if d > VP_SPACING => pts.push(c),
-                _ => break,
+            let [x, z] = map.cell_center(col, row);
+            if contains(x, z) {
+                cells.push(i);
             }
         }
     }
+    if cells.is_empty() {
+        return;
+    }
+    let max_clr = cells.iter().map(|&i| clr[i]).fold(0.0, f64::max);
+    let thresh = (0.6 * max_clr).min(0.45);
+    let cand: Vec<[f64; 2]> = cells
+        .iter()
+        .filter(|&&i| clr[i] >= thresh)
+        .map(|&i| map.cell_center(i % map.width, i / map.width))
+        .collect();
+    let first = cells
+        .iter()
+        .copied()
+        .min_by(|&a, &b| {
+            let (pa, pb) = (map.cell_center(a % map.width, a / map.width), map.cell_center(b % map.width, b / map.width));
+            // Most clearance (capped, so the middle of a big room doesn't win by default), then nearest the centre.
+            clr[b].min(0.8).total_cmp(&clr[a].min(0.8)).then(dist(pa, centre).total_cmp(&dist(pb, centre)))
+        })
+        .map(|i| map.cell_center(i % map.width, i / map.width));
+    let Some(first) = first else { return };
+    pts.push(first);
+    loop {
+        let mut best: Option<([f64; 2], f64)> = None;
+        for &c in &cand {
+            let d = pts.iter().map(|&q| dist(q, c)).fold(f64::INFINITY, f64::min);
+            if best.is_none_or(|(_, bd)| d > bd) {
+                best = Some((c, d));
+            }
+        }
+        match best {
+            Some((c, d)) if d > VP_SPACING => pts.push(c),
+            _ => break,
+        }
+    }
+}
+
+fn finish_graph(map: &NavMap, mut pts: Vec<[f64; 2]>) -> NavGraph {
     bridge_components(map, &mut pts);
     let edges = edges_of(map, &pts);
     NavGraph {

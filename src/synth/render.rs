@@ -339,9 +339,15 @@ impl RenderScene {
     /// Colour of a hit.
     fn shade_hit(&self, o: [f32; 3], d: [f32; 3], h: &Hit) -> [u8; 3] {
         let p = [o[0] + d[0] * h.t, o[1] + d[1] * h.t, o[2] + d[2] * h.t];
-        let axis = h.axis as usize;
-        let mut light = self.shade[2 * axis + h.positive as usize];
-        let (rgb, f) = match h.id {
+        self.surface_rgb(h.id, h.axis as usize, h.positive, p)
+    }
+
+    /// Colour of the point `p` on surface `id` (a box, `FLOOR` or `CEILING`) seen on its side
+    /// facing +axis (`positive`) or -axis: a pure function of the point, which is what lets
+    /// `patches` bake the renderer's colours into a mesh.
+    fn surface_rgb(&self, id: u32, axis: usize, positive: bool, p: [f32; 3]) -> [u8; 3] {
+        let mut light = self.shade[2 * axis + positive as usize];
+        let (rgb, f) = match id {
             FLOOR => match self.room_at(p[0], p[2]) {
                 Some(r) if r.tiles => {
                     // 50 cm checker tiles.
@@ -361,7 +367,7 @@ impl RenderScene {
                 let m = &self.mats[id as usize];
                 if m.wall {
                     // The room on the side the wall faces; a skirting board along the floor.
-                    let sign = if h.positive { 1.0 } else { -1.0 };
+                    let sign = if positive { 1.0 } else { -1.0 };
                     let mut q = [p[0], p[2]];
                     match axis {
                         0 => q[0] += 0.06 * sign,
@@ -408,6 +414,82 @@ impl RenderScene {
         };
         let k = f * light;
         [to_u8(rgb[0] * k), to_u8(rgb[1] * k), to_u8(rgb[2] * k)]
+    }
+
+    /// The scene as flat-coloured axis-aligned rectangles: every face of every box, the floor
+    /// and the ceiling, each cut wherever a texture, a room or the skirting board changes its
+    /// colour, and each coloured by `surface_rgb` at its centre. A ray caster that returns a
+    /// rectangle's colour then reproduces this renderer's pixels (lighting included).
+    pub fn patches(&self) -> Vec<Patch> {
+        let mut out = Vec::new();
+        let (bmin, bmax) = (self.bmin, self.bmax);
+        let mut room_x: Vec<f32> = self.rooms.iter().flat_map(|r| [r.min[0], r.max[0]]).collect();
+        let mut room_z: Vec<f32> = self.rooms.iter().flat_map(|r| [r.min[1], r.max[1]]).collect();
+        // Planks are 0.25 m wide with ends every 0.75 m (staggered 1.5 m), tiles 0.5 m.
+        room_x.extend(multiples(bmin[0], bmax[0], 0.25));
+        room_z.extend(multiples(bmin[1], bmax[1], 0.25));
+        self.push_patches(&mut out, FLOOR, 1, true, self.floor_y, [bmin[0], bmin[1]], [bmax[0], bmax[1]], room_x, room_z);
+        self.push_patches(&mut out, CEILING, 1, false, self.ceil_y, [bmin[0], bmin[1]], [bmax[0], bmax[1]], vec![], vec![]);
+        for (id, b) in self.boxes.iter().enumerate() {
+            let m = &self.mats[id];
+            for axis in 0..3 {
+                let (u, v) = face_axes(axis);
+                let mut cuts = [Vec::new(), Vec::new()];
+                for (k, a) in [u, v].into_iter().enumerate() {
+                    let (lo, hi) = (b[a], b[a + 3]);
+                    let c = &mut cuts[k];
+                    if m.wall {
+                        c.extend(self.rooms.iter().flat_map(|r| match a {
+                            0 => [r.min[0], r.max[0]],
+                            2 => [r.min[1], r.max[1]],
+                            _ => [self.floor_y + 0.1, self.floor_y + 0.1],
+                        }));
+                        continue;
+                    }
+                    match m.tex {
+                        Tex::Wood => {
+                            let stripe = [0usize, 1, 2].into_iter().find(|&k| k != axis && k != m.grain as usize).unwrap_or(u);
+                            if a == stripe {
+                                c.extend(multiples(lo, hi, 0.2));
+                            }
+                        }
+                        Tex::Fabric => c.extend(multiples(lo, hi, 1.0 / 3.3)),
+                        Tex::Foliage => c.extend(multiples(lo, hi, 0.125)),
+                        Tex::Picture => c.extend([lo + 0.04, hi - 0.04]),
+                        Tex::Plain | Tex::Glow => {}
+                    }
+                }
+                let [cu, cv] = cuts;
+                for (positive, plane) in [(false, b[axis]), (true, b[axis + 3])] {
+                    self.push_patches(&mut out, id as u32, axis, positive, plane, [b[u], b[v]], [b[u + 3], b[v + 3]], cu.clone(), cv.clone());
+                }
+            }
+        }
+        out
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn push_patches(&self, out: &mut Vec<Patch>, id: u32, axis: usize, positive: bool, plane: f32, lo: [f32; 2], hi: [f32; 2], cu: Vec<f32>, cv: Vec<f32>) {
+        let edges = |lo: f32, hi: f32, mut c: Vec<f32>| {
+            c.retain(|x| *x > lo && *x < hi);
+            c.push(lo);
+            c.push(hi);
+            c.sort_by(f32::total_cmp);
+            c.dedup_by(|a, b| (*a - *b).abs() < 1e-5);
+            c
+        };
+        let (eu, ev) = (edges(lo[0], hi[0], cu), edges(lo[1], hi[1], cv));
+        let (u, v) = face_axes(axis);
+        for wv in ev.windows(2) {
+            for wu in eu.windows(2) {
+                let mut p = [0.0f32; 3];
+                p[axis] = plane;
+                p[u] = 0.5 * (wu[0] + wu[1]);
+                p[v] = 0.5 * (wv[0] + wv[1]);
+                let rgb = self.surface_rgb(id, axis, positive, p);
+                out.push(Patch { axis, positive, plane, lo: [wu[0], wv[0]], hi: [wu[1], wv[1]], rgb });
+            }
+        }
     }
 
     fn render_rays(&self, eye: [f32; 3], rot: &Matrix3<f64>, ray: impl Fn(u32) -> Vector3<f64>, n: u32, rgb: &mut [u8], depth: &mut dyn FnMut(usize, Option<f32>)) {
@@ -500,6 +582,34 @@ impl RenderScene {
         });
         PinholeView { width, height, rgb, depth }
     }
+}
+
+/// A flat-coloured rectangle of the scene on the plane `axis = plane`, facing +axis when
+/// `positive`; `lo`/`hi` are its corners on the two other axes in increasing order (x, y, z
+/// less `axis`). `rgb` is what the renderer draws there, lighting included.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Patch {
+    pub axis: usize,
+    pub positive: bool,
+    pub plane: f32,
+    pub lo: [f32; 2],
+    pub hi: [f32; 2],
+    pub rgb: [u8; 3],
+}
+
+/// The two in-plane axes of a face whose normal is `axis`, as the textures index them.
+pub fn face_axes(axis: usize) -> (usize, usize) {
+    match axis {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    }
+}
+
+/// Multiples of `step` strictly inside (lo, hi).
+fn multiples(lo: f32, hi: f32, step: f32) -> Vec<f32> {
+    let (a, b) = ((lo / step).floor() as i64, (hi / step).ceil() as i64);
+    (a..=b).map(|k| k as f32 * step).filter(|x| *x > lo && *x < hi).collect()
 }
 
 // Rounding and flooring by hand: without SSE4.1 `round`/`floor` are libm calls in the hot loop.

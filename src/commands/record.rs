@@ -1,0 +1,123 @@
+use super::ExitStatus;
+use crate::cli::{RecordArgs, RecordSettings};
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+use vln::format::capture::SceneCapture;
+use vln::record::{compare, RecordOptions, RecordReport};
+
+/// Say on stderr where colours came from when some triangles have no texture to read.
+fn colour_note(mesh: &Path, r: &RecordReport) {
+    let c = r.colours;
+    if c.vertex_colours + c.material_colour > 0 {
+        errln!(
+            "record: {}: {} of {} triangles have no base colour texture with texture coordinates: {} coloured by their vertex colours (COLOR_0), {} by their material's base colour",
+            mesh.display(),
+            c.vertex_colours + c.material_colour,
+            r.triangles,
+            c.vertex_colours,
+            c.material_colour
+        );
+    }
+}
+
+pub fn record(args: RecordArgs) -> anyhow::Result<ExitStatus> {
+    super::init_threads(args.threads)?;
+    let scene_id = match &args.scene_id {
+        Some(s) => s.clone(),
+        None => args.mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).context("--mesh has no file name")?,
+    };
+    let o = args.settings.options(&scene_id);
+    let r = vln::record::record(&args.mesh, &args.out, &o)?;
+    colour_note(&args.mesh, &r);
+    outln!(
+        "record: {} -> {}: {} triangles, {} floor(s), {} viewpoints, {} lattice nodes in {:.1} s ({:.2} nodes/s; load {:.1} s, navigability {:.1} s)",
+        args.mesh.display(),
+        args.out.display(),
+        r.triangles,
+        r.floors,
+        r.viewpoints,
+        r.lattice_nodes,
+        r.render_s,
+        r.nodes_per_s,
+        r.load_s,
+        r.navigability_s
+    );
+    Ok(ExitStatus::Success)
+}
+
+#[derive(serde::Serialize)]
+struct BenchRow {
+    subdivide: u32,
+    mesh: PathBuf,
+    capture: PathBuf,
+    record: RecordReport,
+    agreement: compare::Agreement,
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn bench(plan: &Path, scene: &str, reference: Option<&Path>, out: &Path, nodes: usize, subdivide: &[u32], settings: &RecordSettings, threads: Option<usize>) -> anyhow::Result<ExitStatus> {
+    let threads = super::init_threads(threads)?;
+    let plan = vln::synth::plan::SynthPlan::load(plan)?;
+    let profile = settings.dataset.profile();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let reference = match reference {
+        Some(r) => r.to_path_buf(),
+        None => {
+            let path = out.join(format!("{scene}.{}.synth.mcap", profile.name));
+            let t = std::time::Instant::now();
+            let built = vln::synth::dataset::build_scene(&plan, scene, &profile)?;
+            vln::synth::dataset::write_capture(&built, &path)?;
+            let s = t.elapsed().as_secs_f64();
+            outln!("bench record: synthetic capture {} ({} nodes) in {s:.1} s ({:.2} nodes/s)", path.display(), built.header.lattice.nodes.len(), built.header.lattice.nodes.len() as f64 / s);
+            path
+        }
+    };
+    let ref_capture = SceneCapture::open(&reference)?;
+    if ref_capture.scene_id() != scene || ref_capture.profile() != &profile {
+        anyhow::bail!("{} is scene {} with profile {}, not {scene} with {}", reference.display(), ref_capture.scene_id(), ref_capture.profile().name, profile.name);
+    }
+    // Record with the capture's own settings, so the two can be compared node for node.
+    let mut o: RecordOptions = settings.options(scene);
+    o.navmap_resolution = ref_capture.header.meta.navmap_resolution;
+    o.lattice_spacing = ref_capture.header.lattice.spacing;
+    o.face_size = ref_capture.header.lattice.face_size;
+    let renderer = vln::synth::render::RenderScene::new(&vln::synth::dataset::plan_layout(&plan, scene));
+    let mut rows = Vec::new();
+    for &k in subdivide {
+        let suffix = if k <= 1 { String::new() } else { format!(".x{k}") };
+        let mesh = out.join(format!("{scene}{suffix}.glb"));
+        vln::synth::mesh::write_glb(&renderer, &mesh, k)?;
+        let capture = out.join(format!("{scene}{suffix}.{}.mcap", profile.name));
+        let r = vln::record::record(&mesh, &capture, &o)?;
+        let a = compare::compare(&ref_capture, &SceneCapture::open(&capture)?, 2, nodes)?;
+        outln!(
+            "bench record: {} ({} triangles, {} threads): {} nodes in {:.1} s = {:.2} nodes/s (load {:.2} s, navigability {:.2} s); navmap IoU {:.4} ({} vs {} cells, {} differ, {} of them beside agreeing ones); lattice {} vs {} nodes, {} common, {} compared: RGB within 2/255 {:.4}, depth error median {:.4} m, p99 {:.4} m, depth in one only {:.5}",
+            mesh.display(),
+            r.triangles,
+            threads,
+            r.lattice_nodes,
+            r.render_s,
+            r.nodes_per_s,
+            r.load_s,
+            r.navigability_s,
+            a.navmap_iou,
+            a.navigable_cells[0],
+            a.navigable_cells[1],
+            a.navmap_disagree,
+            a.navmap_disagree_at_edge,
+            a.lattice_nodes[0],
+            a.lattice_nodes[1],
+            a.common_nodes,
+            a.compared_nodes,
+            a.rgb_within,
+            a.depth_median_m,
+            a.depth_p99_m,
+            a.depth_missing
+        );
+        rows.push(BenchRow { subdivide: k, mesh, capture, record: r, agreement: a });
+    }
+    let report = out.join("report.json");
+    std::fs::write(&report, serde_json::to_string_pretty(&serde_json::json!({ "scene": scene, "reference": reference, "threads": threads, "rows": rows }))?).with_context(|| format!("writing {}", report.display()))?;
+    outln!("bench record: {}", report.display());
+    Ok(ExitStatus::Success)
+}
