@@ -9,8 +9,9 @@
 //! 4. floors: regions of at least `min_floor_area`, largest first, each at its median height;
 //!    a region within one agent height of a floor already taken (a bed, a table top) is no
 //!    floor of its own;
-//! 5. each floor's map is eroded by the agent radius and keeps its largest component, as the
-//!    synthetic maps do.
+//! 5. each floor's map is eroded by the agent radius, both from the sampled region: around
+//!    the geometry in the agent's body (`obstacle_cells`) and from the region's edges
+//!    (`erode`); then it keeps its largest component, as the synthetic maps do.
 
 use super::raycast::Caster;
 use crate::nav::NavMap;
