@@ -14,6 +14,7 @@ mod metrics;
 mod models;
 mod ovlmap;
 mod pipelines;
+mod record;
 mod report;
 mod robovln;
 mod shards;
