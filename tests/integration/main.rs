@@ -15,6 +15,7 @@ mod models;
 mod monovln;
 mod ovlmap;
 mod pipelines;
+mod record;
 mod report;
 mod robovln;
 mod shards;
