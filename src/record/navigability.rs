@@ -16,8 +16,8 @@
 use super::raycast::Caster;
 use crate::nav::NavMap;
 
-/// habitat-sim's `NavMeshSettings` defaults (`agent_max_climb`, `agent_max_slope`) and the
-/// map settings of the captures.
+/// habitat-sim's `NavMeshSettings` defaults (`agentMaxClimb` 0.2 m, `agentMaxSlope` 45 degrees:
+/// `NavMeshSettings::setDefaults`, src/esp/nav/PathFinder.h) and the map settings of the captures.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct NavSettings {
     pub resolution: f64,
