@@ -222,6 +222,44 @@ impl Pipeline {
     }
 }
 
+/// What carrying out a decision did: the controller's tryouts and, after a ghost, the front
+/// node the next node connects to.
+pub struct Executed {
+    pub tryouts: usize,
+    pub front: Option<usize>,
+}
+
+/// Carry out the planner's decision from node `cur`: walk the map to the stop node and STOP,
+/// or walk to the ghost's front node and on to the ghost, which is consumed (ETPNav). Every
+/// pipeline on the backbone (ETPNav and its variants, monoVLN) acts through this.
+pub fn execute(env: &mut ReplayEnv, map: &mut TopoMap, controller: &mut dyn control::EpisodeController, cur: usize, decision: &Decision, agent: &str) -> Result<Executed, AgentError> {
+    let walk = |env: &mut ReplayEnv, map: &TopoMap, controller: &mut dyn control::EpisodeController, to: usize| {
+        let path = map.shortest_path(cur, to).unwrap_or_default();
+        let pts: Vec<_> = path.iter().skip(1).map(|&i| map.nodes[i].position).collect();
+        controller.follow(env, &pts)
+    };
+    match *decision {
+        Decision::Stop { node, .. } => {
+            let tryouts = walk(env, map, controller, node)?;
+            env.step(Action::Stop);
+            Ok(Executed { tryouts, front: None })
+        }
+        Decision::Ghost { id, .. } => {
+            let Some(g) = map.ghost(id).cloned() else {
+                return Err(AgentError::Failed(format!("{agent}: planner chose ghost {id}, which is not in the map")));
+            };
+            let (_, front) = map.front_of(&g);
+            let mut tryouts = walk(env, map, controller, front)?;
+            if !env.is_done() {
+                tryouts += controller.go_to(env, g.mean)?;
+            }
+            // ETPNav: the next node connects to the front node, and the ghost is consumed
+            map.remove_ghost(id);
+            Ok(Executed { tryouts, front: Some(front) })
+        }
+    }
+}
+
 pub struct EtpnavFactory {
     pub pipeline: Arc<Pipeline>,
 }
@@ -330,28 +368,10 @@ impl EtpnavAgent {
             let mut st = trace::step_trace(stepk, cur, pose.position, pose.heading, &wps, &localised, &map, plan.stop_score, &decision);
             let t_ctl = Instant::now();
             let before = env.steps();
-            match decision {
-                Decision::Stop { node, .. } => {
-                    let path = map.shortest_path(cur, node).unwrap_or_default();
-                    let pts: Vec<_> = path.iter().skip(1).map(|&i| map.nodes[i].position).collect();
-                    st.tryouts = controller.follow(env, &pts)?;
-                    env.step(Action::Stop);
-                }
-                Decision::Ghost { id, .. } => {
-                    let Some(g) = map.ghost(id).cloned() else {
-                        return Err(AgentError::Failed(format!("etpnav: planner chose ghost {id}, which is not in the map")));
-                    };
-                    let (_, front) = map.front_of(&g);
-                    let path = map.shortest_path(cur, front).unwrap_or_default();
-                    let pts: Vec<_> = path.iter().skip(1).map(|&i| map.nodes[i].position).collect();
-                    st.tryouts = controller.follow(env, &pts)?;
-                    if !env.is_done() {
-                        st.tryouts += controller.go_to(env, g.mean)?;
-                    }
-                    // ETPNav: the next node connects to the front node, and the ghost is consumed
-                    prev = Some(front);
-                    map.remove_ghost(id);
-                }
+            let done = execute(env, &mut map, controller.as_mut(), cur, &decision, "etpnav")?;
+            st.tryouts = done.tryouts;
+            if done.front.is_some() {
+                prev = done.front;
             }
             st.actions = env.steps() - before;
             p.timings.tryouts.fetch_add(st.tryouts as u64, Ordering::Relaxed);

@@ -27,7 +27,7 @@ use super::control::{self, Controller};
 use super::etpnav::planner::{decide, softmax64, Decision, ModelPlanner, OraclePlanner, PlanInput, PlannerStage};
 use super::etpnav::stages::{encode_panorama, ModelWaypoints, OracleWaypoints, StepCtx, WaypointStage};
 use super::etpnav::waypoints::{cw_to_cc, cw_view_offset, Waypoint};
-use super::etpnav::{trace, Timings as BackboneTimings};
+use super::etpnav::{self, trace, Timings as BackboneTimings};
 use super::options::{opt_err, Options};
 use super::perception::{contracts as enc, model_err, spatial_mean, ForwardView, ModelDir, Panorama, ViewInput, NUM_VIEWS};
 use super::registry::{AgentSpec, OptionSpec};
@@ -596,27 +596,10 @@ impl Agent for MonoVlnAgent {
             let pose = env.pose();
             let mut st = trace::step_trace(stepk, cur, pose.position, pose.heading, &wps, &localised, &map, plan.stop_score, &decision);
             let t_ctl = Instant::now();
-            match decision {
-                Decision::Stop { node, .. } => {
-                    let path = map.shortest_path(cur, node).unwrap_or_default();
-                    let pts: Vec<_> = path.iter().skip(1).map(|&i| map.nodes[i].position).collect();
-                    st.tryouts = controller.follow(env, &pts)?;
-                    env.step(Action::Stop);
-                }
-                Decision::Ghost { id, .. } => {
-                    let Some(g) = map.ghost(id).cloned() else {
-                        return Err(AgentError::Failed(format!("monovln: planner chose ghost {id}, which is not in the map")));
-                    };
-                    let (_, front) = map.front_of(&g);
-                    let path = map.shortest_path(cur, front).unwrap_or_default();
-                    let pts: Vec<_> = path.iter().skip(1).map(|&i| map.nodes[i].position).collect();
-                    st.tryouts = controller.follow(env, &pts)?;
-                    if !env.is_done() {
-                        st.tryouts += controller.go_to(env, g.mean)?;
-                    }
-                    prev = Some(front);
-                    map.remove_ghost(id);
-                }
+            let done = etpnav::execute(env, &mut map, controller.as_mut(), cur, &decision, "monovln")?;
+            st.tryouts = done.tryouts;
+            if done.front.is_some() {
+                prev = done.front;
             }
             p.timings.add(Stage::Control, t_ctl.elapsed());
             st.actions = env.steps() - before;
