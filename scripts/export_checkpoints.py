@@ -104,10 +104,11 @@ except ImportError as e:  # pragma: no cover - a clear message instead of a trac
 TOL = 1e-4
 CLIP_CTX = 77
 
-# The contracts this script exports to: a copy of src/models/contract.rs, all eighteen
+# The contracts this script exports to: a copy of vln's contracts, all twenty-one
 # (tests/integration/torch_export.rs checks that the two agree). An input spec with a fourth
 # element "optional" may be absent from a file (an ablation variant that does not use it).
-# OVL-MAP's four (last) are declared only: no checkpoint layout is exported to them yet.
+# OVL-MAP's four and monoVLN's three (last) are declared only: no checkpoint layout is exported
+# to them yet.
 CONTRACTS = {
     "clip_image": ([("rgb", "f32", ["N", 3, 224, 224])], [("image_features", "f32", ["N", 512])]),
     "clip_text": ([("input_ids", "i64", ["N", 77])], [("text_features", "f32", ["N", 512])]),
@@ -160,6 +161,11 @@ CONTRACTS = {
                       ("h", "f32", ["B", "S"]), ("c", "f32", ["B", "S"])],
                      [("velocity", "f32", ["B", 2]), ("stop_prob", "f32", ["B", 1]),
                       ("h_out", "f32", ["B", "S"]), ("c_out", "f32", ["B", "S"])]),
+    # src/agents/monovln/contracts.rs
+    "mobilesam_image": ([("rgb", "f32", ["N", 3, 1024, 1024])], [("image_embeddings", "f32", ["N", 256, 64, 64])]),
+    "mono_bev_waypoint": ([("bev_features", "f32", ["B", 256, 192, 192])], [("heatmap", "f32", ["B", 192, 192])]),
+    "mono_view_encoder": ([("feature_map", "f32", ["N", 256, 32, 32]), ("token_mask", "f32", ["N", 64])],
+                          [("view_features", "f32", ["N", 512])]),
 }
 # the contracts whose `logits` are -inf exactly at visited and padded nodes (Contract::masks_logits)
 MASKED_LOGITS = ("planner", "fild_planner")

@@ -102,9 +102,10 @@ fn max_abs_diff(what: &str, a: &Tensor, b: &Tensor) -> f32 {
     worst
 }
 
-/// Contracts with no PyTorch definition in the exporter yet: OVL-MAP's four have only the
-/// stand-ins of build_models.py (no trained or released checkpoint layout to export from).
-const NOT_EXPORTED_YET: &[&str] = &["lseg_image", "ovl_waypoint", "pointgoal_policy", "ovl_velocity"];
+/// Contracts with no PyTorch definition in the exporter yet: OVL-MAP's four and monoVLN's three
+/// have only the stand-ins of build_models.py (no trained or released checkpoint layout to
+/// export from).
+const NOT_EXPORTED_YET: &[&str] = &["lseg_image", "ovl_waypoint", "pointgoal_policy", "ovl_velocity", "mobilesam_image", "mono_bev_waypoint", "mono_view_encoder"];
 
 #[test]
 fn exported_checkpoints_match_pytorch_through_vln() {
