@@ -97,7 +97,24 @@ pub struct CubeFaces {
     pub depth_mm: [Vec<u16>; 6],
 }
 
+/// A face pixel's stored depth: the hit's z-depth `t` in metres as millimetres, rounded, at
+/// least 1 (0 means no surface) and at most 65.535 m.
+pub fn depth_mm(t: f32) -> u16 {
+    (t * 1000.0 + 0.5).clamp(1.0, 65535.0) as u16
+}
+
 impl CubeFaces {
+    /// The six faces, each rendered by `face` as (rgb8, depth in mm).
+    pub fn render(size: u32, face: impl Fn(CubeFace) -> (Vec<u8>, Vec<u16>)) -> Self {
+        let mut out = CubeFaces::blank(size);
+        for f in FACES {
+            let (rgb, depth) = face(f);
+            out.rgb[f.index()] = rgb;
+            out.depth_mm[f.index()] = depth;
+        }
+        out
+    }
+
     pub fn blank(size: u32) -> Self {
         let n = (size * size) as usize;
         Self {

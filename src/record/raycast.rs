@@ -9,7 +9,7 @@
 
 use super::mesh::SceneMesh;
 use super::RecordError;
-use crate::format::cubemap::{pixel_ray, CubeFace, CubeFaces, FACES};
+use crate::format::cubemap::{depth_mm, pixel_ray, CubeFace, CubeFaces};
 use parry3d::math::Vector;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
@@ -121,7 +121,7 @@ impl<'a> Caster<'a> {
                     let p = [e[0] + d[0] * h.t, e[1] + d[1] * h.t, e[2] + d[2] * h.t];
                     let i = u as usize;
                     rrow[i * 3..i * 3 + 3].copy_from_slice(&self.colour(p, h.triangle));
-                    drow[i] = (h.t * 1000.0 + 0.5).clamp(1.0, 65535.0) as u16;
+                    drow[i] = depth_mm(h.t);
                 }
             }
         });
@@ -129,12 +129,6 @@ impl<'a> Caster<'a> {
     }
 
     pub fn render_cube(&self, eye: [f64; 3], size: u32) -> CubeFaces {
-        let mut out = CubeFaces::blank(size);
-        for face in FACES {
-            let (rgb, depth) = self.render_face(eye, face, size);
-            out.rgb[face.index()] = rgb;
-            out.depth_mm[face.index()] = depth;
-        }
-        out
+        CubeFaces::render(size, |face| self.render_face(eye, face, size))
     }
 }

@@ -7,7 +7,7 @@
 //! render is bit-identical however rayon splits the rows.
 
 use super::layout::{RoomKind, SceneLayout};
-use crate::format::cubemap::{pixel_ray, yaw, CubeFace, CubeFaces, PinholeView, FACES};
+use crate::format::cubemap::{depth_mm, pixel_ray, yaw, CubeFace, CubeFaces, PinholeView};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
@@ -549,20 +549,14 @@ impl RenderScene {
         rgb.par_chunks_mut(size as usize * 3).zip(depth.par_chunks_mut(size as usize)).enumerate().for_each(|(v, (rrow, drow))| {
             let v = v as u32;
             self.render_rays(e, &rot, |u| pixel_ray(u, v, size, size, std::f64::consts::FRAC_PI_2), size, rrow, &mut |i, t| {
-                drow[i] = t.map_or(0, |t| (t * 1000.0 + 0.5).clamp(1.0, 65535.0) as u16);
+                drow[i] = t.map_or(0, depth_mm);
             });
         });
         (rgb, depth)
     }
 
     pub fn render_cube(&self, eye: [f64; 3], size: u32) -> CubeFaces {
-        let mut out = CubeFaces::blank(size);
-        for face in FACES {
-            let (rgb, depth) = self.render_face(eye, face, size);
-            out.rgb[face.index()] = rgb;
-            out.depth_mm[face.index()] = depth;
-        }
-        out
+        CubeFaces::render(size, |face| self.render_face(eye, face, size))
     }
 
     pub fn render_pinhole(&self, eye: [f64; 3], heading: f64, hfov: f64, width: u32, height: u32) -> PinholeView {
@@ -673,7 +667,7 @@ pub fn bench_rays(count: usize, size: u32) -> (usize, f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::format::cubemap::{reproject, Channels};
+    use crate::format::cubemap::{reproject, Channels, FACES};
     use crate::synth::generate::{generate_layout, GenerateOptions};
     use crate::synth::layout::{Aabb, Room};
     use crate::synth::rasterize;

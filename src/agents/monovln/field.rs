@@ -68,14 +68,8 @@ impl CameraPose {
     }
 }
 
-/// Per-pixel features of one view: (C, H, W), row-major.
-#[derive(Debug, Clone, Copy)]
-pub struct FeatureImage<'a> {
-    pub channels: usize,
-    pub height: usize,
-    pub width: usize,
-    pub data: &'a [f32],
-}
+/// Per-pixel features of one view: (C, H, W), channel-major, the layout OVL-MAP's grid takes too.
+pub use crate::maps::grid::FeatureImage;
 
 /// A depth image in metres (z-depth along the optical axis), row-major, and the range in which
 /// a reading is a surface (Habitat clips to [min, max]: a reading at max is "nothing in range").

@@ -32,7 +32,7 @@ use super::options::{opt_err, Options};
 use super::perception::{contracts as enc, model_err, spatial_mean, ForwardView, ModelDir, Panorama, ViewInput, NUM_VIEWS};
 use super::registry::{AgentSpec, OptionSpec};
 use super::{Agent, AgentError, AgentFactory, BuildContext, EpisodeContext};
-use crate::env::{Action, ReplayEnv};
+use crate::env::ReplayEnv;
 use crate::geometry::{heading_towards, wrap_angle};
 use crate::maps::topo::{TopoMap, LOC_THRESHOLD};
 use crate::models::{preprocess, FeatureCache, Model, Tensor};
