@@ -95,3 +95,25 @@ fn a_panorama_only_module_with_the_monocular_camera_is_refused_naming_both() {
     assert_eq!(recs[0].agent["waypoints"], "panorama");
     assert_eq!(recs[0].agent["field"]["observations"].as_u64().unwrap() % 12, 0);
 }
+
+#[test]
+fn real_views_need_the_panoramic_camera_and_change_what_the_planner_sees() {
+    let t = tempfile::tempdir().unwrap();
+    let a = format!("name = \"monovln\"\nmodels = \"{}\"\nviews = \"real\"\nmax_traj_len = 2", models("tiny").display());
+    let (code, out, err) = vln(&["eval", "--config", config(t.path(), "real_mono", &r2r(), &a).to_str().unwrap(), "-q"]);
+    assert_eq!(code, vln::exit_codes::BAD_INPUT, "{err}");
+    assert!(err.contains("views = \"real\"") && err.contains("observation = \"monocular\""), "{err}");
+    assert!(!out.contains("results in"), "a run started: {out}");
+    // the panorama gap's two sides: the same camera, field and models; only the planner's views differ
+    let pano = format!("name = \"monovln\"\nmodels = \"{}\"\nobservation = \"panorama\"\nwaypoints = \"oracle\"\nmax_traj_len = 2", models("tiny").display());
+    let rendered = eval_run(&config(t.path(), "rendered", &r2r(), &pano), &["--limit", "2"]).1;
+    let cfg = config(t.path(), "real", &r2r(), &format!("{pano}\nviews = \"real\""));
+    let real = eval_run(&cfg, &["--limit", "2", "--threads", "1"]).1;
+    assert_eq!(real, eval_run(&cfg, &["--limit", "2", "--threads", "2"]).1, "real views depend on the thread count");
+    let entropies = |recs: &[vln::results::EpisodeRecord]| -> Vec<f64> { recs.iter().flat_map(|r| r.agent["steps"].as_array().unwrap().iter().map(|s| s["entropy"].as_f64().unwrap())).collect() };
+    let (a, b) = (entropies(&rendered), entropies(&real));
+    assert!(!a.is_empty() && !b.is_empty());
+    assert_ne!(a, b, "the planner saw the same views with views = \"real\" as rendered");
+    // the field still grows from the panoramic camera's 12 views per step
+    assert_eq!(real[0].agent["field"]["observations"].as_u64().unwrap() % 12, 0);
+}

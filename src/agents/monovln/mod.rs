@@ -49,6 +49,7 @@ pub const OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "models", default: "\"models/synthetic\"", about: "the model folder (mobilesam_image, mono_bev_waypoint, mono_view_encoder[_plain], depth_encoder, panorama_encoder, text encoders, planner)" },
     OptionSpec { key: "observation", default: "\"monocular\"", about: "\"monocular\" (one forward camera, the paper's) or \"panorama\" (the 12 views of a panoramic camera go into the field at each step: the panorama gap)" },
     OptionSpec { key: "waypoints", default: "\"bev\"", about: "\"bev\" (BEV waypoint predictor, Sec. 3.4), \"oracle\" (the navigation graph) or \"panorama\" (ETPNav's depth predictor: panoramic observation only)" },
+    OptionSpec { key: "views", default: "\"rendered\"", about: "the planner's 12 views: \"rendered\" from the field (the paper's) or \"real\" (the panoramic camera's own views through the same MobileSAM and view encoder, downsampled to the rendered size; panoramic observation only: the panorama gap)" },
     OptionSpec { key: "planner", default: "\"model\"", about: "\"model\" (the backbone's graph planner over the rendered views) or \"oracle\" (the ghost nearest the goal)" },
     OptionSpec { key: "ipc", default: "true", about: "implicit partial completion (Sec. 3.5): the MAE view encoder with masked tokens; false: mono_view_encoder_plain, nothing masked (Table 1)" },
     OptionSpec { key: "ipc_mask_ratio", default: "0.5", about: "share of tokens IPC masks at random (Sec. 4.1's MAE mask ratio), besides the never-observed ones" },
@@ -140,6 +141,25 @@ enum Observation {
     Panorama,
 }
 
+/// Where the planner's 12 views come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ViewSource {
+    /// Rendered from the feature field (the paper's).
+    Rendered,
+    /// The panoramic camera's own views (the other side of the panorama gap).
+    Real,
+}
+
+/// The panoramic camera's views of one planning step, as MobileSAM saw them, kept so that the
+/// real-view planner input does not run MobileSAM twice.
+struct RealViews {
+    position: [f64; 3],
+    /// The bucket heading of view 0; the views go clockwise from it.
+    heading: f64,
+    /// Per view: MobileSAM's embedding (256 x 64 x 64) and the depth in metres.
+    views: Vec<(Vec<f32>, Vec<f32>, usize, usize)>,
+}
+
 /// The models of the rendered views (absent with the oracle planner).
 struct ViewModels {
     encoder: Arc<Model>,
@@ -156,6 +176,7 @@ enum WaypointSource {
 /// The pipeline's shared parts, built once per run.
 pub struct MonoVln {
     observation: Observation,
+    view_source: ViewSource,
     sam: Option<Arc<Model>>,
     waypoints: WaypointSource,
     waypoints_name: &'static str,
@@ -187,6 +208,14 @@ impl MonoVln {
         if wp == "panorama" && observation == Observation::Monocular {
             // ETPNav's predictor reads 12 depth views a monocular camera never has
             return Err(opt_err("waypoints", "`waypoints = \"panorama\"` (ETPNav's predictor over the 12 depth views of a panorama) is a panorama-only module and cannot run with `observation = \"monocular\"`: use waypoints = \"bev\" or \"oracle\", or observation = \"panorama\""));
+        }
+        let view_source = match o.choice("views", &["rendered", "real"], "rendered")? {
+            "rendered" => ViewSource::Rendered,
+            _ => ViewSource::Real,
+        };
+        if view_source == ViewSource::Real && observation == Observation::Monocular {
+            // one forward camera has no 12 real views to give
+            return Err(opt_err("views", "`views = \"real\"` (the panoramic camera's 12 views into the planner) is a panorama-only module and cannot run with `observation = \"monocular\"`: use views = \"rendered\", or observation = \"panorama\""));
         }
         let pl = o.choice("planner", &["model", "oracle"], "model")?;
         let ipc = o.bool("ipc", true)?;
@@ -265,6 +294,7 @@ impl MonoVln {
         };
         Ok(MonoVln {
             observation,
+            view_source,
             sam,
             waypoints,
             waypoints_name,
@@ -289,6 +319,7 @@ impl MonoVln {
     fn stats(&self) -> serde_json::Value {
         serde_json::json!({
             "observation": match self.observation { Observation::Monocular => "monocular", Observation::Panorama => "panorama" },
+            "views": match self.view_source { ViewSource::Rendered => "rendered", ViewSource::Real => "real" },
             "waypoints": self.waypoints_name,
             "planner": self.planner.name(),
             "ipc": self.views.as_ref().map(|v| v.ipc),
@@ -364,32 +395,62 @@ struct Episode<'p> {
     field: Option<FeatureField>,
     rng: rand_chacha::ChaCha8Rng,
     perception_actions: usize,
+    /// With `views = "real"`: this step's panoramic views.
+    real: Option<RealViews>,
 }
 
 impl Episode<'_> {
-    /// The forward view (at `offset` from the heading, for a panoramic camera) into the field.
-    fn observe(&mut self, env: &mut ReplayEnv, offset: f64) -> Result<(), AgentError> {
-        let Some(field) = self.field.as_mut() else { return Ok(()) };
+    /// The forward view (at `offset` from the heading, for a panoramic camera) and MobileSAM's
+    /// embedding of it (256 x 64 x 64).
+    fn sense(&self, env: &mut ReplayEnv, offset: f64) -> Result<(ForwardView, Vec<f32>), AgentError> {
         let t0 = Instant::now();
         let view = ForwardView::at_offset(env, self.p.bucket, offset)?;
         let sam = self.p.sam.as_ref().ok_or_else(|| AgentError::Failed("monovln: the field needs mobilesam_image".into()))?;
         let x = preprocess::rgb_to_chw(&view.rgb.rgb, view.rgb.width as usize, view.rgb.height as usize, contracts::MOBILESAM_INPUT, preprocess::IMAGENET_MEAN, preprocess::IMAGENET_STD).map_err(model_err)?;
         let x = Tensor::f32(vec![1, 3, contracts::MOBILESAM_INPUT, contracts::MOBILESAM_INPUT], x).map_err(model_err)?;
         let out = sam.run_one(&[("rgb", &x)], "image_embeddings").map_err(model_err)?;
-        let data = out.as_f32().ok_or_else(|| AgentError::Failed("monovln: mobilesam_image must give float32".into()))?;
+        let data = out.as_f32().ok_or_else(|| AgentError::Failed("monovln: mobilesam_image must give float32".into()))?.to_vec();
         self.p.timings.add(Stage::Backbone, t0.elapsed());
+        Ok((view, data))
+    }
+
+    /// The forward view (at `offset` from the heading, for a panoramic camera) into the field;
+    /// the view and its embedding are given back for the real-view planner input.
+    fn observe(&mut self, env: &mut ReplayEnv, offset: f64) -> Result<Option<(ForwardView, Vec<f32>)>, AgentError> {
+        if self.field.is_none() {
+            return Ok(None);
+        }
+        let (view, data) = self.sense(env, offset)?;
         let t1 = Instant::now();
         let profile = env.profile();
         let depth = DepthImage { width: view.depth_width, height: view.depth_height, metres: &view.depth_m, min: profile.min_depth, max: profile.max_depth };
-        let feats = FeatureImage { channels: contracts::FEATURE_DIM, height: contracts::MOBILESAM_GRID, width: contracts::MOBILESAM_GRID, data };
+        let feats = FeatureImage { channels: contracts::FEATURE_DIM, height: contracts::MOBILESAM_GRID, width: contracts::MOBILESAM_GRID, data: &data };
         let cam = CameraPose::of_agent(&view.pose, self.mono.sensor_height);
+        let Some(field) = self.field.as_mut() else { return Ok(None) };
         let added = field.add_view(&cam, self.mono.hfov(), &depth, &feats).map_err(|e| AgentError::Failed(format!("monovln: field: {e}")))?;
         self.p.timings.observations.fetch_add(1, Ordering::Relaxed);
         if added.points == 0 {
             self.p.timings.empty_observations.fetch_add(1, Ordering::Relaxed);
         }
         self.p.timings.add(Stage::Waypoint, t1.elapsed());
-        Ok(())
+        Ok(Some((view, data)))
+    }
+
+    /// The panoramic camera's 12 views at this pose (clockwise from the bucket heading), from
+    /// this step's observations when they are of this pose, else sensed now.
+    fn real_views(&mut self, env: &mut ReplayEnv) -> Result<&RealViews, AgentError> {
+        let pose = env.pose();
+        let heading = ForwardView::bucket_heading(pose.heading, self.p.bucket);
+        let fresh = self.real.as_ref().is_some_and(|r| r.position == pose.position && r.heading == heading && r.views.len() == NUM_VIEWS);
+        if !fresh {
+            let mut views = Vec::with_capacity(NUM_VIEWS);
+            for i in 0..NUM_VIEWS {
+                let (v, data) = self.sense(env, cw_view_offset(i))?;
+                views.push((data, v.depth_m, v.depth_width, v.depth_height));
+            }
+            self.real = Some(RealViews { position: pose.position, heading, views });
+        }
+        self.real.as_ref().ok_or_else(|| AgentError::Failed("monovln: no real views".into()))
     }
 
     /// Turn to `heading` with the action space's turns and observe there.
@@ -447,25 +508,39 @@ impl Episode<'_> {
         Ok(out)
     }
 
-    /// Node and ghost features from the 12 views rendered from the field.
-    fn encode(&mut self, env: &ReplayEnv, wps: &[Waypoint]) -> Result<(Vec<f32>, Vec<Vec<f32>>), AgentError> {
+    /// Node and ghost features from the 12 views: rendered from the field, or with
+    /// `views = "real"` the panoramic camera's own.
+    fn encode(&mut self, env: &mut ReplayEnv, wps: &[Waypoint]) -> Result<(Vec<f32>, Vec<Vec<f32>>), AgentError> {
         let Some(vm) = &self.p.views else { return Ok((Vec::new(), vec![Vec::new(); wps.len()])) };
-        let field = self.field.as_ref().ok_or_else(|| AgentError::Failed("monovln: the planner needs the field".into()))?;
         let t0 = Instant::now();
-        let pose = env.pose();
-        let profile = env.profile();
-        // the bucket's heading, as the panorama's view 0
-        let per_turn = (360.0 / self.p.bucket).round() as i32;
-        let bucket = ((pose.heading.to_degrees() / self.p.bucket).round() as i32).rem_euclid(per_turn);
-        let heading = wrap_angle((bucket as f64 * self.p.bucket).to_radians());
-        let cam = CameraPose { centre: [pose.position[0], pose.position[1] + self.mono.sensor_height, pose.position[2]], heading };
-        let intr = Intrinsics { width: self.p.view_size, height: self.p.view_size, hfov: profile.hfov() };
-        let views = field.render_panorama(&cam, &intr);
-        let (maps, masks) = self.encoder_inputs(&views, vm.ipc)?;
+        let (maps, masks, d) = match self.p.view_source {
+            ViewSource::Rendered => {
+                let field = self.field.as_ref().ok_or_else(|| AgentError::Failed("monovln: the planner needs the field".into()))?;
+                let pose = env.pose();
+                let profile = env.profile();
+                let heading = ForwardView::bucket_heading(pose.heading, self.p.bucket);
+                let cam = CameraPose { centre: [pose.position[0], pose.position[1] + self.mono.sensor_height, pose.position[2]], heading };
+                let intr = Intrinsics { width: self.p.view_size, height: self.p.view_size, hfov: profile.hfov() };
+                let views = field.render_panorama(&cam, &intr);
+                let unobserved: Vec<Vec<bool>> = views.iter().map(Rendered::unobserved).collect();
+                let (maps, masks) = self.encoder_inputs(views.iter().map(|v| &v.features[..]), &unobserved, vm.ipc)?;
+                let depth_views: Vec<(&[f32], usize, usize)> = views.iter().map(|v| (&v.depth[..], v.width, v.height)).collect();
+                (maps, masks, preprocess::depth_batch(&depth_views).map_err(model_err)?)
+            }
+            ViewSource::Real => {
+                let real = self.real_views(env)?;
+                // MobileSAM's 64 x 64 grid averaged 2 x 2 onto the rendered maps' 32 x 32
+                let maps: Vec<Vec<f32>> = real.views.iter().map(|(f, ..)| pool_2x2(f, contracts::FEATURE_DIM, contracts::MOBILESAM_GRID)).collect();
+                let depth_views: Vec<(Vec<f32>, usize, usize)> = real.views.iter().map(|(_, d, w, h)| (d.clone(), *w, *h)).collect();
+                let seen = vec![vec![false; contracts::VIEW_SIDE * contracts::VIEW_SIDE]; maps.len()];
+                let (maps, masks) = self.encoder_inputs(maps.iter().map(|m| &m[..]), &seen, vm.ipc)?;
+                let refs: Vec<(&[f32], usize, usize)> = depth_views.iter().map(|(d, w, h)| (&d[..], *w, *h)).collect();
+                (maps, masks, preprocess::depth_batch(&refs).map_err(model_err)?)
+            }
+        };
+        let vm = self.p.views.as_ref().ok_or_else(|| AgentError::Failed("monovln: no view models".into()))?;
         let feats = vm.encoder.run_one(&[("feature_map", &maps), ("token_mask", &masks)], "view_features").map_err(model_err)?;
         let rgb: Vec<Vec<f32>> = feats.as_f32().unwrap_or(&[]).chunks(512).map(<[f32]>::to_vec).collect();
-        let depth_views: Vec<(&[f32], usize, usize)> = views.iter().map(|v| (&v.depth[..], v.width, v.height)).collect();
-        let d = preprocess::depth_batch(&depth_views).map_err(model_err)?;
         let dfeat = vm.depth.run_one(&[("depth", &d)], "depth_features").map_err(model_err)?;
         let depth: Vec<Vec<f32>> = crate::models::cache::split_rows(dfeat).map_err(model_err)?.iter().map(|f| spatial_mean(f)).collect();
         let out = encode_panorama(&vm.panorama, &cw_to_cc(&rgb), &cw_to_cc(&depth), wps)?;
@@ -475,19 +550,19 @@ impl Episode<'_> {
 
     /// The view encoder's inputs: the 12 maps and their token masks (never-observed tokens and,
     /// with IPC, `ipc_mask_ratio` of all tokens drawn at random, as MAE masks).
-    fn encoder_inputs(&mut self, views: &[Rendered], ipc: bool) -> Result<(Tensor, Tensor), AgentError> {
+    fn encoder_inputs<'v>(&mut self, views: impl Iterator<Item = &'v [f32]>, unobserved: &[Vec<bool>], ipc: bool) -> Result<(Tensor, Tensor), AgentError> {
         let side = contracts::VIEW_SIDE / contracts::VIEW_PATCH;
-        let mut maps = Vec::with_capacity(views.len() * contracts::FEATURE_DIM * contracts::VIEW_SIDE * contracts::VIEW_SIDE);
-        let mut masks = Vec::with_capacity(views.len() * contracts::VIEW_TOKENS);
+        let width = contracts::VIEW_SIDE;
+        let mut maps = Vec::with_capacity(unobserved.len() * contracts::FEATURE_DIM * contracts::VIEW_SIDE * contracts::VIEW_SIDE);
+        let mut masks = Vec::with_capacity(unobserved.len() * contracts::VIEW_TOKENS);
         let n_random = (self.p.mask_ratio * contracts::VIEW_TOKENS as f64).round() as usize;
-        for v in views {
-            maps.extend_from_slice(&v.features);
-            let unobserved = v.unobserved();
+        for (features, unobserved) in views.zip(unobserved) {
+            maps.extend_from_slice(features);
             let mut mask = vec![0f32; contracts::VIEW_TOKENS];
             if ipc {
                 for (k, m) in mask.iter_mut().enumerate() {
                     let (tr, tc) = (k / side, k % side);
-                    let all = (0..contracts::VIEW_PATCH).all(|dr| (0..contracts::VIEW_PATCH).all(|dc| unobserved[(tr * contracts::VIEW_PATCH + dr) * v.width + tc * contracts::VIEW_PATCH + dc]));
+                    let all = (0..contracts::VIEW_PATCH).all(|dr| (0..contracts::VIEW_PATCH).all(|dc| unobserved[(tr * contracts::VIEW_PATCH + dr) * width + tc * contracts::VIEW_PATCH + dc]));
                     if all {
                         *m = 1.0;
                     }
@@ -502,7 +577,7 @@ impl Episode<'_> {
             }
             masks.extend(mask);
         }
-        let n = views.len();
+        let n = unobserved.len();
         Ok((
             Tensor::f32(vec![n, contracts::FEATURE_DIM, contracts::VIEW_SIDE, contracts::VIEW_SIDE], maps).map_err(model_err)?,
             Tensor::f32(vec![n, contracts::VIEW_TOKENS], masks).map_err(model_err)?,
@@ -524,7 +599,7 @@ impl Agent for MonoVlnAgent {
         let t_text = Instant::now();
         let mut planner = p.planner.start_episode(env, ctx)?;
         p.timings.add(Stage::Text, t_text.elapsed());
-        let mut ep = Episode { p, mono, field: p.sam.as_ref().map(|_| FeatureField::new(contracts::FEATURE_DIM)), rng: rand_chacha::ChaCha8Rng::seed_from_u64(ctx.seed ^ MASK_SALT), perception_actions: 0 };
+        let mut ep = Episode { p, mono, field: p.sam.as_ref().map(|_| FeatureField::new(contracts::FEATURE_DIM)), rng: rand_chacha::ChaCha8Rng::seed_from_u64(ctx.seed ^ MASK_SALT), perception_actions: 0, real: None };
         let mut map = TopoMap::new(p.loc_threshold);
         let mut prev: Option<usize> = None;
         let mut out = MonoTrace { waypoints: p.waypoints_name.into(), planner: p.planner.name().into(), steps: Vec::new(), field: None, perception_actions: 0 };
@@ -537,11 +612,20 @@ impl Agent for MonoVlnAgent {
             // the directions seen from this node
             let mut viewed = vec![env.pose().heading];
             match p.observation {
-                Observation::Monocular => ep.observe(env, 0.0)?,
+                Observation::Monocular => {
+                    ep.observe(env, 0.0)?;
+                }
                 Observation::Panorama => {
+                    let pose = env.pose();
+                    let mut real = Vec::with_capacity(NUM_VIEWS);
                     for i in 0..NUM_VIEWS {
-                        ep.observe(env, cw_view_offset(i))?;
-                        viewed.push(wrap_angle(env.pose().heading + cw_view_offset(i)));
+                        if let Some((v, data)) = ep.observe(env, cw_view_offset(i))? {
+                            real.push((data, v.depth_m, v.depth_width, v.depth_height));
+                        }
+                        viewed.push(wrap_angle(pose.heading + cw_view_offset(i)));
+                    }
+                    if p.view_source == ViewSource::Real {
+                        ep.real = Some(RealViews { position: pose.position, heading: ForwardView::bucket_heading(pose.heading, p.bucket), views: real });
                     }
                 }
             }
@@ -620,4 +704,20 @@ impl Agent for MonoVlnAgent {
         }
         serde_json::to_value(&out).map_err(|e| AgentError::Failed(format!("monovln trace: {e}")))
     }
+}
+
+/// A (channels, side, side) map averaged over 2 x 2 cells to (channels, side / 2, side / 2).
+fn pool_2x2(data: &[f32], channels: usize, side: usize) -> Vec<f32> {
+    let half = side / 2;
+    let mut out = vec![0f32; channels * half * half];
+    for c in 0..channels {
+        let (src, dst) = (&data[c * side * side..(c + 1) * side * side], &mut out[c * half * half..(c + 1) * half * half]);
+        for r in 0..half {
+            for k in 0..half {
+                let at = |rr: usize, kk: usize| src[rr * side + kk];
+                dst[r * half + k] = 0.25 * (at(2 * r, 2 * k) + at(2 * r, 2 * k + 1) + at(2 * r + 1, 2 * k) + at(2 * r + 1, 2 * k + 1));
+            }
+        }
+    }
+    out
 }

@@ -44,8 +44,8 @@ impl ForwardView {
         let mut pose = env.pose();
         pose.heading = wrap_angle(pose.heading + offset);
         let per_turn = (360.0 / bucket_deg).round() as i32;
-        let bucket = ((pose.heading.to_degrees() / bucket_deg).round() as i32).rem_euclid(per_turn);
-        let heading = wrap_angle((bucket as f64 * bucket_deg).to_radians());
+        let bucket = Self::bucket_of(pose.heading, bucket_deg);
+        let heading = Self::bucket_heading(pose.heading, bucket_deg);
         let obs = env.observe(wrap_angle(heading - env.pose().heading), Channels::Both)?;
         let profile = env.profile();
         let depth_m = obs.depth.iter().map(|&d| depth_metres(profile, d)).collect();
@@ -62,6 +62,17 @@ impl ForwardView {
             depth_width: profile.depth_width as usize,
             depth_height: profile.depth_height as usize,
         })
+    }
+
+    /// The heading bucket a heading falls in (`bucket_deg` wide, 0 at heading 0).
+    pub fn bucket_of(heading: f64, bucket_deg: f64) -> i32 {
+        let per_turn = (360.0 / bucket_deg).round() as i32;
+        ((heading.to_degrees() / bucket_deg).round() as i32).rem_euclid(per_turn)
+    }
+
+    /// The heading a view at `heading` is rendered at: its bucket's.
+    pub fn bucket_heading(heading: f64, bucket_deg: f64) -> f64 {
+        wrap_angle((Self::bucket_of(heading, bucket_deg) as f64 * bucket_deg).to_radians())
     }
 
     fn input(&self, input: ViewInput) -> crate::models::Result<Tensor> {
