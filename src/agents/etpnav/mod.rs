@@ -106,14 +106,19 @@ impl Default for PipelineOptions {
     }
 }
 
-/// The backbone's options (variants take these too).
+/// ETPNav's own options: its model folder and which of its stages are models.
 pub const OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "models", default: "\"models/synthetic\"", about: "the model folder (frozen encoders, waypoint predictor, text/panorama encoders, planner)" },
     OptionSpec { key: "waypoints", default: "\"model\"", about: "\"model\" (depth encoder + waypoint predictor + ETPNav's NMS) or \"oracle\" (the navigation graph)" },
     OptionSpec { key: "planner", default: "\"model\"", about: "\"model\" (text encoder + graph planner) or \"oracle\" (the ghost nearest the goal)" },
+    OptionSpec { key: "cache", default: "true", about: "the per-run feature cache" },
+];
+
+/// The backbone's map, control and oracle options, shared by every pipeline built on it
+/// (ETPNav, its variants, monoVLN) and read once by [`BackboneOptions::parse`].
+pub const BACKBONE_OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "controller", default: "\"rotate-forward\"", about: "\"rotate-forward\" (ETPNav's control) or \"geodesic\" (an oracle follower of the planner's targets)" },
     OptionSpec { key: "tryout", default: "\"auto\"", about: "rotate-forward's tryout on collisions: true, false or \"auto\" (when the profile does not slide)" },
-    OptionSpec { key: "cache", default: "true", about: "the per-run feature cache" },
     OptionSpec { key: "heading_bucket_deg", default: "1.0", about: "views are rendered at headings snapped to this (must divide 30)" },
     OptionSpec { key: "max_traj_len", default: "15 / 25", about: "planning steps (R2R-CE / RxR-CE, ETPNav's IL.max_traj_len)" },
     OptionSpec { key: "loc_threshold", default: "0.5", about: "ETPNav's loc_noise: waypoints within it of a node or ghost merge, metres" },
@@ -123,10 +128,58 @@ pub const OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "text_encoder_rxr", default: "\"text_encoder_rxr\"", about: "the RxR-CE text encoder's file stem (used when present)" },
 ];
 
+/// [`BACKBONE_OPTIONS`] as read from an agent's options.
+pub struct BackboneOptions {
+    pub controller: Box<dyn Controller>,
+    pub pipeline: PipelineOptions,
+    oracle_range: f64,
+    oracle_probes: bool,
+    oracle_stop_distance: f64,
+    text_encoder_rxr: String,
+}
+
+impl BackboneOptions {
+    pub fn parse(o: &Options) -> Result<Self, AgentError> {
+        let bucket = o.f64("heading_bucket_deg", 1.0)?;
+        let per_view = 30.0 / bucket;
+        if !(bucket > 0.0 && bucket <= 30.0 && (per_view - per_view.round()).abs() < 1e-9) {
+            return Err(opt_err("heading_bucket_deg", "must divide 30 degrees (e.g. 1, 3, 15)"));
+        }
+        let loc_threshold = o.f64("loc_threshold", LOC_THRESHOLD)?;
+        if !(loc_threshold > 0.0) {
+            return Err(opt_err("loc_threshold", "must be positive"));
+        }
+        Ok(BackboneOptions {
+            controller: control::from_name(o.str("controller", "rotate-forward")?, o.auto_bool("tryout")?)?,
+            pipeline: PipelineOptions { heading_bucket_deg: bucket, max_traj_len: o.positive("max_traj_len")?, loc_threshold },
+            oracle_range: o.f64("oracle_range", 3.5)?,
+            oracle_probes: o.bool("oracle_probes", true)?,
+            oracle_stop_distance: o.f64("oracle_stop_distance", 1.5)?,
+            text_encoder_rxr: o.str("text_encoder_rxr", "text_encoder_rxr")?.to_string(),
+        })
+    }
+
+    /// The navigation graph's viewpoints as waypoints.
+    pub fn oracle_waypoints(&self) -> OracleWaypoints {
+        OracleWaypoints { range: self.oracle_range, min_distance: self.pipeline.loc_threshold, probes: self.oracle_probes }
+    }
+
+    /// The ghost nearest the goal.
+    pub fn oracle_planner(&self) -> OraclePlanner {
+        OraclePlanner { stop_distance: self.oracle_stop_distance }
+    }
+
+    /// The graph planner with its text encoders from `md` (the RxR-CE one when the folder has it).
+    pub fn model_planner(&self, md: &ModelDir, timings: Arc<Timings>) -> Result<ModelPlanner, AgentError> {
+        let text_rxr = if md.path(&self.text_encoder_rxr).is_file() { Some(md.text(&self.text_encoder_rxr, crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
+        Ok(ModelPlanner { planner: md.load("planner", &contracts::PLANNER)?, text_r2r: md.text("text_encoder", crate::models::tokenize::R2R_MAX_TOKENS)?, text_rxr, timings })
+    }
+}
+
 pub const AGENT: AgentSpec = AgentSpec {
     name: "etpnav",
     about: "the ETPNav backbone: waypoint predictor, topological map with ghost nodes, graph-aware cross-modal planner, rotate-then-forward control",
-    options: &[OPTIONS],
+    options: &[OPTIONS, BACKBONE_OPTIONS],
     contracts: &[contracts::CONTRACTS],
     build: |o, ctx| Ok(Box::new(EtpnavFactory::from_options(o, ctx)?)),
 };
@@ -164,20 +217,8 @@ impl Pipeline {
         let o = Options::new(options);
         let wp = o.choice("waypoints", &["model", "oracle"], "model")?;
         let pl = o.choice("planner", &["model", "oracle"], "model")?;
-        let bucket = o.f64("heading_bucket_deg", 1.0)?;
-        let per_view = 30.0 / bucket;
-        if !(bucket > 0.0 && bucket <= 30.0 && (per_view - per_view.round()).abs() < 1e-9) {
-            return Err(opt_err("heading_bucket_deg", "must divide 30 degrees (e.g. 1, 3, 15)"));
-        }
-        let max_traj_len = o.positive("max_traj_len")?;
-        let loc_threshold = o.f64("loc_threshold", LOC_THRESHOLD)?;
-        if !(loc_threshold > 0.0) {
-            return Err(opt_err("loc_threshold", "must be positive"));
-        }
         let cache = o.bool("cache", true)?;
-        let oracle_range = o.f64("oracle_range", 3.5)?;
-        let oracle_stop = o.f64("oracle_stop_distance", 1.5)?;
-        let controller = control::from_name(o.str("controller", "rotate-forward")?, o.auto_bool("tryout")?)?;
+        let backbone = BackboneOptions::parse(&o)?;
         let timings = Arc::new(Timings::default());
         let needs_models = wp == "model" || pl == "model";
         let dir = PathBuf::from(o.str("models", "models/synthetic")?);
@@ -187,36 +228,29 @@ impl Pipeline {
         let waypoints: Box<dyn WaypointStage> = if wp == "model" {
             Box::new(ModelWaypoints { depth: m()?.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?, predictor: m()?.load("waypoint_predictor", &contracts::WAYPOINT_PREDICTOR)? })
         } else {
-            Box::new(OracleWaypoints { range: oracle_range, min_distance: loc_threshold, probes: o.bool("oracle_probes", true)? })
+            Box::new(backbone.oracle_waypoints())
         };
         let (nodes, planner): (Box<dyn NodeEncoderStage>, Box<dyn PlannerStage>) = if pl == "model" {
             let md = m()?;
-            let rxr_file = o.str("text_encoder_rxr", "text_encoder_rxr")?;
-            let text_rxr = if md.path(rxr_file).is_file() { Some(md.text(rxr_file, crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
             (
                 Box::new(PanoramaNodeEncoder {
                     rgb: md.encoder("clip_image", &enc::CLIP_IMAGE, ViewInput::ClipRgb)?,
                     depth: md.encoder("depth_encoder", &enc::DEPTH_ENCODER, ViewInput::Depth)?,
                     panorama: md.load("panorama_encoder", &contracts::PANORAMA_ENCODER)?,
                 }),
-                Box::new(ModelPlanner {
-                    planner: md.load("planner", &contracts::PLANNER)?,
-                    text_r2r: md.text("text_encoder", crate::models::tokenize::R2R_MAX_TOKENS)?,
-                    text_rxr,
-                    timings: timings.clone(),
-                }),
+                Box::new(backbone.model_planner(md, timings.clone())?),
             )
         } else {
-            (Box::new(NoFeatures), Box::new(OraclePlanner { stop_distance: oracle_stop }))
+            (Box::new(NoFeatures), Box::new(backbone.oracle_planner()))
         };
         Ok(Pipeline {
             waypoints,
             nodes,
             planner,
-            controller,
+            controller: backbone.controller,
             cache: ctx.feature_cache(cache),
             timings,
-            options: PipelineOptions { heading_bucket_deg: bucket, max_traj_len, loc_threshold },
+            options: backbone.pipeline,
             models,
         })
     }

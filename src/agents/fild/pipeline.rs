@@ -44,7 +44,7 @@ pub const OPTIONS: &[OptionSpec] = &[OptionSpec {
 pub const AGENT: AgentSpec = AgentSpec {
     name: "fild-nav",
     about: "FILD-Nav: vision-constrained landmark scoring (Eq. 2-6) driving landmark-guided waypoints and landmark-enhanced node features, on the ETPNav backbone",
-    options: &[OPTIONS, crate::agents::etpnav::OPTIONS],
+    options: &[OPTIONS, crate::agents::etpnav::OPTIONS, crate::agents::etpnav::BACKBONE_OPTIONS],
     contracts: &[contracts::CONTRACTS, crate::agents::etpnav::contracts::CONTRACTS],
     build: |o, ctx| Ok(Box::new(FildFactory::from_options(o, ctx)?)),
 };

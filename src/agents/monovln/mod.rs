@@ -23,9 +23,9 @@ pub mod field;
 pub mod uap;
 pub mod waypoints;
 
-use super::control::{self, Controller};
-use super::etpnav::planner::{decide, softmax64, Decision, ModelPlanner, OraclePlanner, PlanInput, PlannerStage};
-use super::etpnav::stages::{encode_panorama, ModelWaypoints, OracleWaypoints, StepCtx, WaypointStage};
+use super::control::Controller;
+use super::etpnav::planner::{decide, softmax64, Decision, PlanInput, PlannerStage};
+use super::etpnav::stages::{encode_panorama, ModelWaypoints, StepCtx, WaypointStage};
 use super::etpnav::waypoints::{cw_to_cc, cw_view_offset, Waypoint};
 use super::etpnav::{self, trace, Timings as BackboneTimings};
 use super::options::{opt_err, Options};
@@ -34,7 +34,7 @@ use super::registry::{AgentSpec, OptionSpec};
 use super::{Agent, AgentError, AgentFactory, BuildContext, EpisodeContext};
 use crate::env::ReplayEnv;
 use crate::geometry::{heading_towards, wrap_angle};
-use crate::maps::topo::{TopoMap, LOC_THRESHOLD};
+use crate::maps::topo::TopoMap;
 use crate::models::{preprocess, FeatureCache, Model, Tensor};
 use crate::profile::MonocularProfile;
 use field::{CameraPose, DepthImage, FeatureField, FeatureImage, Intrinsics, Rendered};
@@ -58,21 +58,12 @@ pub const OPTIONS: &[OptionSpec] = &[
     OptionSpec { key: "uap_tau", default: "0.75 / 0.5", about: "UAP's entropy threshold tau (Fig. 5's best: 0.75 with the initial rotation, 0.5 without)" },
     OptionSpec { key: "view_size", default: "32", about: "side of the rendered panorama feature maps (the view encoder's contract fixes 32)" },
     OptionSpec { key: "build_field", default: "\"auto\"", about: "keep the feature field: true, false or \"auto\" (when a BEV waypoint or model planner needs it)" },
-    OptionSpec { key: "controller", default: "\"rotate-forward\"", about: "\"rotate-forward\" (ETPNav's control) or \"geodesic\" (an oracle follower)" },
-    OptionSpec { key: "tryout", default: "\"auto\"", about: "rotate-forward's tryout on collisions: true, false or \"auto\"" },
-    OptionSpec { key: "heading_bucket_deg", default: "1.0", about: "views are rendered at headings snapped to this (must divide 30)" },
-    OptionSpec { key: "max_traj_len", default: "15 / 25", about: "planning steps (R2R-CE / RxR-CE, ETPNav's IL.max_traj_len)" },
-    OptionSpec { key: "loc_threshold", default: "0.5", about: "ETPNav's loc_noise: waypoints within it of a node or ghost merge, metres" },
-    OptionSpec { key: "oracle_range", default: "3.5", about: "oracle waypoints: graph viewpoints within this, metres" },
-    OptionSpec { key: "oracle_probes", default: "true", about: "oracle waypoints: also the control's executable end points in the 12 view directions" },
-    OptionSpec { key: "oracle_stop_distance", default: "1.5", about: "oracle planner: STOP within this geodesic distance, metres" },
-    OptionSpec { key: "text_encoder_rxr", default: "\"text_encoder_rxr\"", about: "the RxR-CE text encoder's file stem (used when present)" },
 ];
 
 pub const AGENT: AgentSpec = AgentSpec {
     name: "monovln",
     about: "monoVLN: monocular RGB-D into a 3DGS-style feature field (MobileSAM features), BEV waypoints, IPC view encoder over rendered panoramas, uncertainty-aware active perception, on the ETPNav backbone's map and planner",
-    options: &[OPTIONS],
+    options: &[OPTIONS, etpnav::BACKBONE_OPTIONS],
     contracts: &[contracts::CONTRACTS, super::etpnav::contracts::CONTRACTS],
     build: |o, ctx| Ok(Box::new(MonoVlnFactory { p: Arc::new(MonoVln::from_options(o, ctx)?) })),
 };
@@ -236,16 +227,8 @@ impl MonoVln {
         if view_size != contracts::VIEW_SIDE {
             return Err(opt_err("view_size", format!("{view_size}: the mono_view_encoder contract takes {0} x {0} maps", contracts::VIEW_SIDE)));
         }
-        let bucket = o.f64("heading_bucket_deg", 1.0)?;
-        let per_view = 30.0 / bucket;
-        if !(bucket > 0.0 && bucket <= 30.0 && (per_view - per_view.round()).abs() < 1e-9) {
-            return Err(opt_err("heading_bucket_deg", "must divide 30 degrees (e.g. 1, 3, 15)"));
-        }
-        let loc_threshold = o.f64("loc_threshold", LOC_THRESHOLD)?;
-        if !(loc_threshold > 0.0) {
-            return Err(opt_err("loc_threshold", "must be positive"));
-        }
-        let controller = control::from_name(o.str("controller", "rotate-forward")?, o.auto_bool("tryout")?)?;
+        let backbone = etpnav::BackboneOptions::parse(&o)?;
+        let (bucket, loc_threshold) = (backbone.pipeline.heading_bucket_deg, backbone.pipeline.loc_threshold);
         let field_wanted = o.auto_bool("build_field")?;
         let needs_field = wp == "bev" || pl == "model";
         if field_wanted == Some(false) && needs_field {
@@ -267,30 +250,20 @@ impl MonoVln {
                 })),
                 "panorama",
             ),
-            _ => (
-                WaypointSource::Backbone(Box::new(OracleWaypoints { range: o.f64("oracle_range", 3.5)?, min_distance: loc_threshold, probes: o.bool("oracle_probes", true)? })),
-                "oracle",
-            ),
+            _ => (WaypointSource::Backbone(Box::new(backbone.oracle_waypoints())), "oracle"),
         };
         let (views, planner): (Option<ViewModels>, Box<dyn PlannerStage>) = if pl == "model" {
             let md = m()?;
-            let rxr_file = o.str("text_encoder_rxr", "text_encoder_rxr")?;
-            let text_rxr = if md.path(rxr_file).is_file() { Some(md.text(rxr_file, crate::models::tokenize::RXR_MAX_TOKENS)?) } else { None };
             let views = ViewModels {
                 encoder: md.load(if ipc { "mono_view_encoder" } else { "mono_view_encoder_plain" }, &contracts::MONO_VIEW_ENCODER)?,
                 depth: md.load("depth_encoder", &enc::DEPTH_ENCODER)?,
                 panorama: md.load("panorama_encoder", &super::etpnav::contracts::PANORAMA_ENCODER)?,
                 ipc,
             };
-            let planner = ModelPlanner {
-                planner: md.load("planner", &super::etpnav::contracts::PLANNER)?,
-                text_r2r: md.text("text_encoder", crate::models::tokenize::R2R_MAX_TOKENS)?,
-                text_rxr,
-                timings: backbone_timings.clone(),
-            };
+            let planner = backbone.model_planner(md, backbone_timings.clone())?;
             (Some(views), Box::new(planner))
         } else {
-            (None, Box::new(OraclePlanner { stop_distance: o.f64("oracle_stop_distance", 1.5)? }))
+            (None, Box::new(backbone.oracle_planner()))
         };
         Ok(MonoVln {
             observation,
@@ -300,14 +273,14 @@ impl MonoVln {
             waypoints_name,
             views,
             planner,
-            controller,
+            controller: backbone.controller,
             active,
             initial_rotation,
             tau,
             mask_ratio,
             view_size,
             bucket,
-            max_traj_len: o.positive("max_traj_len")?,
+            max_traj_len: backbone.pipeline.max_traj_len,
             loc_threshold,
             cache: ctx.feature_cache(true),
             backbone_timings,

@@ -42,7 +42,7 @@ pub const OPTIONS: &[OptionSpec] = &[
 pub const AGENT: AgentSpec = AgentSpec {
     name: "mv-topo",
     about: "MV-Topo: CLIP RGB, DD-PPO depth and semantic-segmentation features fused per view (Eq. 1-3) on the ETPNav backbone",
-    options: &[OPTIONS, super::etpnav::OPTIONS],
+    options: &[OPTIONS, super::etpnav::OPTIONS, super::etpnav::BACKBONE_OPTIONS],
     contracts: &[contracts::CONTRACTS, super::etpnav::contracts::CONTRACTS],
     build: |o, ctx| Ok(Box::new(MvTopoFactory::from_options(o, ctx)?)),
 };
