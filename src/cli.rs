@@ -325,10 +325,15 @@ impl RecordSettings {
 }
 
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["mesh", "from_folder"])))]
 pub struct RecordArgs {
     /// The scene mesh (.glb or .gltf).
     #[arg(long)]
-    pub mesh: PathBuf,
+    pub mesh: Option<PathBuf>,
+    /// Pack a recording folder (scripts/record_habitat.py's output: recording.json, maps and
+    /// per-node faces) into a capture instead; its settings come from the folder.
+    #[arg(long, conflicts_with_all = ["scene_id", "dataset", "up", "navmap_resolution", "lattice_spacing", "face_size", "max_climb", "max_slope", "min_floor_area"])]
+    pub from_folder: Option<PathBuf>,
     /// The capture to write (`<scene_id>.<profile>.mcap` is what episodes files look for).
     #[arg(long)]
     pub out: PathBuf,

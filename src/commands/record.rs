@@ -22,16 +22,34 @@ fn colour_note(mesh: &Path, r: &RecordReport) {
 
 pub fn record(args: RecordArgs) -> anyhow::Result<ExitStatus> {
     super::init_threads(args.threads)?;
+    if let Some(dir) = &args.from_folder {
+        let t = std::time::Instant::now();
+        let r = vln::record::folder::pack(dir, &args.out)?;
+        outln!(
+            "record: {} -> {}: scene {}, {} floor(s), {} viewpoints ({}), {} lattice nodes in {:.1} s",
+            dir.display(),
+            args.out.display(),
+            r.scene_id,
+            r.floors,
+            r.viewpoints,
+            if r.graph_from_maps { "graph built from the maps" } else { "graph from the folder" },
+            r.lattice_nodes,
+            t.elapsed().as_secs_f64()
+        );
+        return Ok(ExitStatus::Success);
+    }
+    // clap's input group makes one of --mesh and --from-folder present.
+    let mesh = args.mesh.as_ref().context("--mesh or --from-folder is required")?;
     let scene_id = match &args.scene_id {
         Some(s) => s.clone(),
-        None => args.mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).context("--mesh has no file name")?,
+        None => mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).context("--mesh has no file name")?,
     };
     let o = args.settings.options(&scene_id);
-    let r = vln::record::record(&args.mesh, &args.out, &o)?;
-    colour_note(&args.mesh, &r);
+    let r = vln::record::record(mesh, &args.out, &o)?;
+    colour_note(mesh, &r);
     outln!(
         "record: {} -> {}: {} triangles, {} floor(s), {} viewpoints, {} lattice nodes in {:.1} s ({:.2} nodes/s; load {:.1} s, navigability {:.1} s)",
-        args.mesh.display(),
+        mesh.display(),
         args.out.display(),
         r.triangles,
         r.floors,

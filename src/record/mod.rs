@@ -1,9 +1,12 @@
 //! `vln record --mesh`: a scene capture from any scene mesh, without Habitat. The mesh is
 //! read (`mesh`), ray cast through a BVH (`raycast`), its navigability built like a navmesh
 //! (`navigability`); the lattice, the navigation graph and the capture writer are the ones
-//! `vln synth` uses (`synth::rasterize`, `format::capture`).
+//! `vln synth` uses (`synth::rasterize`, `format::capture`). `vln record --from-folder` packs
+//! what another recorder (`scripts/record_habitat.py`) wrote into a capture with the same
+//! writer (`folder`).
 
 pub mod compare;
+pub mod folder;
 pub mod mesh;
 pub mod navigability;
 pub mod raycast;
@@ -29,6 +32,9 @@ pub enum RecordError {
     Mesh { path: PathBuf, reason: String },
     #[error("{path}: no walkable floor (no connected surface of at least {min_area} m² within {max_slope_deg} degrees of level with {agent_height} m of free height above it)")]
     NoWalkableFloor { path: PathBuf, min_area: f64, max_slope_deg: f64, agent_height: f64 },
+    /// A recording folder (`vln record --from-folder`) that cannot be packed: the file and why.
+    #[error("{path}: {reason}")]
+    Recording { path: PathBuf, reason: String },
     #[error(transparent)]
     Format(#[from] FormatError),
 }
