@@ -12,13 +12,16 @@ recorder lattice that differs from vln's is caught.
 """
 from __future__ import annotations
 
+import struct
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from check_format import FACES, LATTICE_DT, LATTICE_T0, png_decode, read_all  # noqa: E402
+from check_format import LATTICE_DT, LATTICE_T0, read_all  # noqa: E402
+from habitat_backend import FACES  # noqa: E402
 from record_habitat import components  # noqa: E402
 
 
@@ -100,8 +103,7 @@ class CaptureBackend:
         rgb = np.zeros((6, s, s, 3), dtype=np.uint8)
         depth = np.zeros((6, s, s), dtype=np.float32)
         for i, face in enumerate(FACES):
-            _, _, px = png_decode(self.images[f"/lattice/rgb/{face}"][t].data, f"{self.path} node {k} rgb/{face}", True)
-            rgb[i] = np.frombuffer(px, dtype=np.uint8).reshape(s, s, 3)
+            rgb[i] = png_rgb8(self.images[f"/lattice/rgb/{face}"][t].data, s)
             mm = np.frombuffer(self.images[f"/lattice/depth/{face}"][t].data, dtype="<u2").reshape(s, s)
             depth[i] = (mm.astype(np.float64) / 1000.0).astype(np.float32)  # 0 stays 0: no surface
         self.views += 1
@@ -121,3 +123,44 @@ def _free(cells, x0, z0, res, x, z):
     out = np.zeros(len(x), dtype=bool)
     out[inside] = cells[r[inside].astype(int), c[inside].astype(int)]
     return out
+
+
+def png_rgb8(data, size):
+    """An rgb8 PNG of size x size as (size, size, 3) uint8. check_format.py's png_decode undoes
+    the row filters byte by byte in Python, too slow for 256 px faces; here None, Sub and Up rows
+    are undone with numpy and only Average and Paeth rows (few in vln's PNGs) byte by byte."""
+    pos, idat = 8, []
+    while pos < len(data):
+        (length,) = struct.unpack(">I", data[pos:pos + 4])
+        if data[pos + 4:pos + 8] == b"IDAT":
+            idat.append(data[pos + 8:pos + 8 + length])
+        pos += 12 + length
+    stride = size * 3
+    raw = np.frombuffer(zlib.decompress(b"".join(idat)), dtype=np.uint8).reshape(size, stride + 1)
+    out = np.zeros((size, stride), dtype=np.uint8)
+    prev = np.zeros(stride, dtype=np.uint8)
+    for r in range(size):
+        f, line = raw[r, 0], raw[r, 1:]
+        if f == 0:
+            cur = line.copy()
+        elif f == 1:
+            cur = np.cumsum(line.reshape(-1, 3), axis=0, dtype=np.uint8).ravel()
+        elif f == 2:
+            cur = line + prev
+        elif f in (3, 4):
+            cur, p = bytearray(line.tobytes()), prev.tobytes()
+            for i in range(stride):
+                a, b, c = (cur[i - 3] if i >= 3 else 0), p[i], (p[i - 3] if i >= 3 else 0)
+                if f == 3:
+                    pred = (a + b) // 2
+                else:
+                    q = a + b - c
+                    pa, pb, pc = abs(q - a), abs(q - b), abs(q - c)
+                    pred = a if pa <= pb and pa <= pc else (b if pb <= pc else c)
+                cur[i] = (cur[i] + pred) & 255
+            cur = np.frombuffer(bytes(cur), dtype=np.uint8)
+        else:
+            raise ValueError(f"PNG row filter {f}")
+        out[r] = cur
+        prev = out[r]
+    return out.reshape(size, size, 3)

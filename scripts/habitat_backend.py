@@ -13,7 +13,7 @@ All coordinates are Habitat's world frame (metres, y up), as docs/format.md's co
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -30,6 +30,7 @@ FACE_ORIENTATIONS = {
 }
 
 
+@runtime_checkable
 class Backend(Protocol):
     """What the recorder asks the simulator. Arrays are numpy."""
 
@@ -72,7 +73,11 @@ class HabitatSimBackend:
     name = "habitat-sim"
 
     def __init__(self, scene: str, profile: dict, face_size: int, scene_dataset_config: str | None = None, gpu_device_id: int = 0):
-        import habitat_sim  # only here: the recorder and its test backend run without it
+        try:
+            import habitat_sim  # only here: the recorder and its test backend run without it
+        except ImportError as e:
+            raise RuntimeError(f"habitat-sim is not installed ({e}); install habitat-sim 0.3.3, or use --backend capture to test with a vln capture") from e
+        self.version = habitat_sim.__version__
 
         self._hs = habitat_sim
         sim_cfg = habitat_sim.SimulatorConfiguration()

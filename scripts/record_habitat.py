@@ -187,13 +187,16 @@ def graph_from_connectivity(path, backend, floors):
 
 
 def open_backend(args, profile):
+    from habitat_backend import Backend, HabitatSimBackend
     if args.backend == "capture":
         from capture_backend import CaptureBackend
-        return CaptureBackend(args.scene, args.face_size, profile), None
-    from habitat_backend import HabitatSimBackend
-    b = HabitatSimBackend(args.scene, profile, args.face_size, args.scene_dataset_config, args.gpu_device_id)
-    import habitat_sim
-    return b, habitat_sim.__version__
+        b, version = CaptureBackend(args.scene, args.face_size, profile), None
+    else:
+        b = HabitatSimBackend(args.scene, profile, args.face_size, args.scene_dataset_config, args.gpu_device_id)
+        version = b.version
+    if not isinstance(b, Backend):
+        raise RecordProblem(f"{b.name} does not implement every Backend call (scripts/habitat_backend.py)")
+    return b, version
 
 
 def record(args):
@@ -293,7 +296,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     try:
         record(args)
-    except (RecordProblem, LookupError, ValueError) as e:
+    except (RecordProblem, LookupError, ValueError, RuntimeError) as e:
         print(f"record_habitat: {e}", file=sys.stderr)
         return 3
     return 0

@@ -334,6 +334,10 @@ pub struct RecordArgs {
     /// per-node faces) into a capture instead; its settings come from the folder.
     #[arg(long, conflicts_with_all = ["scene_id", "dataset", "up", "navmap_resolution", "lattice_spacing", "face_size", "max_climb", "max_slope", "min_floor_area"])]
     pub from_folder: Option<PathBuf>,
+    /// A capture of the same scene to compare the written one with: navmap IoU, lattice nodes
+    /// in common, RGB and depth differences over every common node (`vln bench record`'s figures).
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
     /// The capture to write (`<scene_id>.<profile>.mcap` is what episodes files look for).
     #[arg(long)]
     pub out: PathBuf,

@@ -36,6 +36,9 @@ pub fn record(args: RecordArgs) -> anyhow::Result<ExitStatus> {
             r.lattice_nodes,
             t.elapsed().as_secs_f64()
         );
+        if let Some(reference) = &args.reference {
+            compare_with(reference, &args.out)?;
+        }
         return Ok(ExitStatus::Success);
     }
     // clap's input group makes one of --mesh and --from-folder present.
@@ -60,7 +63,34 @@ pub fn record(args: RecordArgs) -> anyhow::Result<ExitStatus> {
         r.load_s,
         r.navigability_s
     );
+    if let Some(reference) = &args.reference {
+        compare_with(reference, &args.out)?;
+    }
     Ok(ExitStatus::Success)
+}
+
+/// `--reference`: the written capture against another of the same scene, every common node.
+fn compare_with(reference: &Path, written: &Path) -> anyhow::Result<()> {
+    let a = compare::compare(&SceneCapture::open(reference)?, &SceneCapture::open(written)?, 2, 0)?;
+    outln!(
+        "record: against {}: navmap IoU {:.4} ({} vs {} cells, {} differ); lattice {} vs {} nodes, {} common, {} compared: RGB within 2/255 {:.4}, largest RGB difference {}, depth error median {:.4} m, p99 {:.4} m, max {:.4} m, depth in one only {:.5}",
+        reference.display(),
+        a.navmap_iou,
+        a.navigable_cells[0],
+        a.navigable_cells[1],
+        a.navmap_disagree,
+        a.lattice_nodes[0],
+        a.lattice_nodes[1],
+        a.common_nodes,
+        a.compared_nodes,
+        a.rgb_within,
+        a.rgb_max_diff,
+        a.depth_median_m,
+        a.depth_p99_m,
+        a.depth_max_m,
+        a.depth_missing
+    );
+    Ok(())
 }
 
 #[derive(serde::Serialize)]

@@ -24,6 +24,10 @@ pub struct Agreement {
     /// Share of RGB pixels whose three channels differ by at most `rgb_tolerance`.
     pub rgb_within: f64,
     pub rgb_tolerance: u8,
+    /// Largest difference of one RGB channel, and the largest depth error (metres), over the
+    /// compared pixels: 0 and 0 when the faces are equal.
+    pub rgb_max_diff: u8,
+    pub depth_max_m: f64,
     /// Absolute depth error over pixels with a depth in both, metres.
     pub depth_median_m: f64,
     pub depth_p99_m: f64,
@@ -102,6 +106,7 @@ pub fn compare(reference: &SceneCapture, recorded: &SceneCapture, rgb_tolerance:
     let common: Vec<(usize, usize)> = ha.lattice.nodes.iter().enumerate().filter_map(|(i, n)| index.get(&key(n.position)).map(|&j| (i, j))).collect();
     let step = if max_nodes == 0 { 1 } else { common.len().div_ceil(max_nodes).max(1) };
     let (mut rgb_ok, mut rgb_n, mut missing, mut depth_n) = (0usize, 0usize, 0usize, 0usize);
+    let mut rgb_max = 0u8;
     let mut errs: Vec<u16> = Vec::new();
     let mut compared = 0;
     for &(i, j) in common.iter().step_by(step) {
@@ -110,7 +115,9 @@ pub fn compare(reference: &SceneCapture, recorded: &SceneCapture, rgb_tolerance:
         for f in 0..6 {
             for (pa, pb) in a.rgb[f].chunks_exact(3).zip(b.rgb[f].chunks_exact(3)) {
                 rgb_n += 1;
-                rgb_ok += pa.iter().zip(pb).all(|(x, y)| x.abs_diff(*y) <= rgb_tolerance) as usize;
+                let d = pa.iter().zip(pb).map(|(x, y)| x.abs_diff(*y)).max().unwrap_or(0);
+                rgb_max = rgb_max.max(d);
+                rgb_ok += (d <= rgb_tolerance) as usize;
             }
             for (&da, &db) in a.depth_mm[f].iter().zip(&b.depth_mm[f]) {
                 depth_n += 1;
@@ -133,6 +140,8 @@ pub fn compare(reference: &SceneCapture, recorded: &SceneCapture, rgb_tolerance:
         compared_nodes: compared,
         rgb_within: rgb_ok as f64 / rgb_n.max(1) as f64,
         rgb_tolerance,
+        rgb_max_diff: rgb_max,
+        depth_max_m: errs.last().map_or(0.0, |&e| e as f64 / 1000.0),
         depth_median_m: quantile(&errs, 0.5),
         depth_p99_m: quantile(&errs, 0.99),
         depth_missing: missing as f64 / depth_n.max(1) as f64,

@@ -127,8 +127,9 @@ fn the_habitat_recorder_through_the_capture_backend_reproduces_the_capture() {
     let scenes = out.path().join("scenes");
     std::fs::create_dir_all(&scenes).unwrap();
     let packed = scenes.join("tiny_s00.r2r-ce.mcap");
-    let stdout = vln_ok(&["record", "--from-folder", rec.to_str().unwrap(), "--out", packed.to_str().unwrap()]);
+    let stdout = vln_ok(&["record", "--from-folder", rec.to_str().unwrap(), "--out", packed.to_str().unwrap(), "--reference", reference.to_str().unwrap()]);
     assert!(stdout.contains("208 lattice nodes") && stdout.contains("graph from the folder"), "{stdout}");
+    assert!(stdout.contains("navmap IoU 1.0000") && stdout.contains("208 compared") && stdout.contains("largest RGB difference 0,") && stdout.contains("max 0.0000 m"), "{stdout}");
 
     let (a, b) = (SceneCapture::open(&reference).unwrap(), SceneCapture::open(&packed).unwrap());
     let (ha, hb) = (&a.header, &b.header);
@@ -142,17 +143,10 @@ fn the_habitat_recorder_through_the_capture_backend_reproduces_the_capture() {
         assert_eq!(ma.cells, mb.cells, "map cells");
     }
     assert_eq!(ha.graph, hb.graph, "the graph read back from the connectivity file");
-    let (mut rgb_max, mut depth_max) = (0u8, 0u16);
-    for k in 0..ha.lattice.nodes.len() {
-        let (ca, cb) = (a.cube(k).unwrap(), b.cube(k).unwrap());
-        for f in 0..6 {
-            rgb_max = rgb_max.max(ca.rgb[f].iter().zip(&cb.rgb[f]).map(|(x, y)| x.abs_diff(*y)).max().unwrap());
-            depth_max = depth_max.max(ca.depth_mm[f].iter().zip(&cb.depth_mm[f]).map(|(x, y)| x.abs_diff(*y)).max().unwrap());
-        }
-    }
+    // Every node, exact: tolerance 0.
     let agreement = vln::record::compare::compare(&a, &b, 0, 0).unwrap();
-    eprintln!("habitat recorder (capture backend) vs capture: {} nodes compared, max RGB difference {rgb_max}, max depth difference {depth_max} mm; {}", ha.lattice.nodes.len(), serde_json::to_string(&agreement).unwrap());
-    assert_eq!((rgb_max, depth_max), (0, 0));
+    eprintln!("habitat recorder (capture backend) vs capture: {}", serde_json::to_string(&agreement).unwrap());
+    assert_eq!((agreement.rgb_max_diff, agreement.depth_max_m, agreement.depth_missing), (0, 0.0, 0.0), "{agreement:?}");
     assert_eq!(agreement.navmap_iou, 1.0);
     assert_eq!(agreement.compared_nodes, 208);
     assert_eq!(agreement.rgb_within, 1.0);
@@ -236,4 +230,15 @@ fn a_broken_recording_folder_names_the_file_and_writes_nothing() {
     assert_eq!(o.status.code(), Some(3), "{err}");
     assert!(err.contains("no lattice node at") && err.contains("differs from vln's"), "{err}");
     assert!(!rec.join("recording.json").exists());
+
+    // The habitat-sim backend imports habitat_sim only when asked for, and .venv has none
+    // (scripts/setup.sh does not install it): a clear error, not a traceback.
+    let o = std::process::Command::new(python())
+        .arg(repo_root().join("scripts/record_habitat.py"))
+        .args(["--scene", "scene.glb", "--out", dir.path().join("habitat").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("habitat-sim is not installed") && !err.contains("Traceback"), "{err}");
 }
