@@ -8,7 +8,9 @@ code). Its navigability maps stand in for the navmesh: a point is navigable when
 4-connected components; the navmesh "vertices" are the free cell centres, so the bounds are
 the box of the first and last cell centres. Observations are the capture's cube faces at the
 lattice node at the asked position; a position with no node is an error, which is how a
-recorder lattice that differs from vln's is caught.
+recorder lattice that differs from vln's is caught. The recorder draws every floor on one
+grid over the bounds, so a capture reproduces bit for bit when its floors share one grid (all
+of vln's single-floor captures).
 """
 from __future__ import annotations
 

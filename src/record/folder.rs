@@ -200,7 +200,7 @@ fn check(dir: &Path) -> Result<Checked, RecordError> {
         navmaps.push(map);
     }
     let l = &r.lattice;
-    if !(l.spacing.is_finite() && l.spacing > 0.0 && l.spacing <= 0.5 + 1e-12) || !l.grid_origin.iter().all(|v| v.is_finite()) {
+    if !(l.spacing.is_finite() && l.spacing > 0.0 && l.spacing <= 0.5 + 1e-12 && l.grid_origin.iter().all(|v| v.is_finite())) {
         return Err(bad(&json_path, "lattice: spacing must be in (0, 0.5] m and grid_origin finite"));
     }
     if l.face_size == 0 || l.face_size > MAX_FACE_SIZE {
