@@ -287,7 +287,7 @@ pub struct RecordSettings {
     /// Sensor and agent profile (cameras, agent radius and height).
     #[arg(long, value_enum, default_value = "r2r-ce")]
     pub dataset: RecordDataset,
-    /// The file's up axis: y (glTF, HM3D) or z (Matterport3D's .glb).
+    /// The file's up axis: y (glTF, HM3D) or z (Matterport3D's .glb and .ply).
     #[arg(long, value_enum, default_value = "y")]
     pub up: vln::record::mesh::UpAxis,
     /// Navigability map cell, metres.
@@ -326,7 +326,7 @@ impl RecordSettings {
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// The scene mesh (.glb or .gltf).
+    /// The scene mesh (.glb, .gltf or .ply).
     #[arg(long)]
     pub mesh: PathBuf,
     /// The capture to write (`<scene_id>.<profile>.mcap` is what episodes files look for).

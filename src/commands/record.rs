@@ -8,15 +8,13 @@ use vln::record::{compare, RecordOptions, RecordReport};
 /// Say on stderr where colours came from when some triangles have no texture to read.
 fn colour_note(mesh: &Path, r: &RecordReport) {
     let c = r.colours;
-    if c.vertex_colours + c.material_colour > 0 {
-        errln!(
-            "record: {}: {} of {} triangles have no base colour texture with texture coordinates: {} coloured by their vertex colours (COLOR_0), {} by their material's base colour",
-            mesh.display(),
-            c.vertex_colours + c.material_colour,
-            r.triangles,
-            c.vertex_colours,
-            c.material_colour
-        );
+    let untextured = c.vertex_colours + c.material_colour + c.default_grey;
+    if untextured > 0 {
+        let mut parts = vec![format!("{} coloured by their vertex colours (glTF COLOR_0, PLY red/green/blue)", c.vertex_colours), format!("{} by their material's base colour", c.material_colour)];
+        if c.default_grey > 0 {
+            parts.push(format!("{} drawn in the default grey ({}/255: the PLY has no vertex colours)", c.default_grey, (vln::record::mesh::DEFAULT_GREY[0] * 255.0 + 0.5) as u8));
+        }
+        errln!("record: {}: {} of {} triangles have no base colour texture with texture coordinates: {}", mesh.display(), untextured, r.triangles, parts.join(", "));
     }
 }
 

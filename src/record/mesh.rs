@@ -1,5 +1,6 @@
-//! Scene meshes in: glTF/GLB through the `gltf` crate, flattened to one triangle soup in
-//! Habitat's world frame with what each triangle's colour comes from.
+//! Scene meshes in: glTF/GLB through the `gltf` crate and PLY (Matterport3D's `.ply`)
+//! through `ply-rs-bw`, flattened to one triangle soup in Habitat's world frame with what
+//! each triangle's colour comes from.
 
 use super::RecordError;
 use nalgebra::{Matrix4, Vector4};
@@ -27,7 +28,12 @@ pub struct ColourSources {
     pub textured: usize,
     pub vertex_colours: usize,
     pub material_colour: usize,
+    /// Triangles of a PLY without vertex colours, drawn in [`DEFAULT_GREY`].
+    pub default_grey: usize,
 }
+
+/// The colour of a PLY mesh without vertex colours: 128/255 grey, written as byte 128.
+pub const DEFAULT_GREY: [f32; 4] = [128.0 / 255.0, 128.0 / 255.0, 128.0 / 255.0, 1.0];
 
 pub struct SceneMesh {
     pub positions: Vec<[f32; 3]>,
@@ -70,6 +76,14 @@ fn rgba8(img: &gltf::image::Data) -> Option<Vec<u8>> {
     })
 }
 
+/// File frame to Habitat's: identity for y up, (x, y, z) -> (x, z, -y) for z up.
+fn up_frame(up: UpAxis) -> Matrix4<f64> {
+    match up {
+        UpAxis::Y => Matrix4::identity(),
+        UpAxis::Z => Matrix4::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+    }
+}
+
 /// Read a glTF or GLB file (external buffers and images relative to it).
 pub fn load_gltf(path: &Path, up: UpAxis) -> Result<SceneMesh, RecordError> {
     let bad = |reason: String| RecordError::Mesh { path: path.into(), reason };
@@ -81,10 +95,7 @@ pub fn load_gltf(path: &Path, up: UpAxis) -> Result<SceneMesh, RecordError> {
         .collect::<Result<_, _>>()?;
     let mut mesh = SceneMesh { positions: vec![], uvs: vec![], colours: vec![], triangles: vec![], triangle_texture: vec![], textures, sources: ColourSources::default() };
     // File frame to Habitat's: identity for y up, (x, y, z) -> (x, z, -y) for z up.
-    let frame = match up {
-        UpAxis::Y => Matrix4::identity(),
-        UpAxis::Z => Matrix4::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
-    };
+    let frame = up_frame(up);
     let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
         Some(scene) => scene.nodes().collect(),
         None => doc.nodes().collect(),
@@ -147,10 +158,19 @@ pub fn load_gltf(path: &Path, up: UpAxis) -> Result<SceneMesh, RecordError> {
     Ok(mesh)
 }
 
-/// Read a scene mesh by its extension (.glb, .gltf).
+/// Read a scene mesh by its extension (.glb, .gltf, .ply).
 pub fn load(path: &Path, up: UpAxis) -> Result<SceneMesh, RecordError> {
     match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
         Some("glb" | "gltf") => load_gltf(path, up),
-        other => Err(RecordError::Mesh { path: path.into(), reason: format!("unsupported mesh type {:?} (glb and gltf are read)", other.unwrap_or("")) }),
+        Some("ply") => super::ply::load_ply(path, up),
+        other => Err(RecordError::Mesh { path: path.into(), reason: format!("unsupported mesh type {:?} (glb, gltf and ply are read)", other.unwrap_or("")) }),
+    }
+}
+
+/// A point of the file in Habitat's frame.
+pub(super) fn to_world(up: UpAxis, p: [f32; 3]) -> [f32; 3] {
+    match up {
+        UpAxis::Y => p,
+        UpAxis::Z => [p[0], p[2], -p[1]],
     }
 }

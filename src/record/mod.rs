@@ -1,11 +1,12 @@
 //! `vln record --mesh`: a scene capture from any scene mesh, without Habitat. The mesh is
-//! read (`mesh`), ray cast through a BVH (`raycast`), its navigability built like a navmesh
+//! read (`mesh`, `ply`), ray cast through a BVH (`raycast`), its navigability built like a navmesh
 //! (`navigability`); the lattice, the navigation graph and the capture writer are the ones
 //! `vln synth` uses (`synth::rasterize`, `format::capture`).
 
 pub mod compare;
 pub mod mesh;
 pub mod navigability;
+pub mod ply;
 pub mod raycast;
 
 use crate::format::capture::{CaptureWriter, Floor, Lattice, LatticeNode, SceneHeader, SceneMeta};
@@ -24,6 +25,18 @@ pub enum RecordError {
         path: PathBuf,
         #[source]
         source: gltf::Error,
+    },
+    #[error("{path}: not a readable PLY")]
+    Ply {
+        path: PathBuf,
+        #[source]
+        source: ply_rs_bw::parser::ParseError,
+    },
+    #[error("{path}: cannot read")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
     },
     #[error("{path}: {reason}")]
     Mesh { path: PathBuf, reason: String },
