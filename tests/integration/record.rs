@@ -65,3 +65,308 @@ fn a_mesh_without_walkable_floor_is_a_clear_error() {
     assert_eq!(code, vln::exit_codes::BAD_INPUT, "{err}");
     assert!(err.contains("junk.glb") && !err.contains("panicked"), "{err}");
 }
+
+/// A 6 m x 4 m x 2.5 m room in Habitat's frame (y up), floor at y = 0 from (0, 0) to (6, 4)
+/// in (x, z): the floor faces up, the ceiling down, the wall at z = 0 has its own colour.
+struct Quad {
+    corners: [[f32; 3]; 4],
+    rgb: [u8; 3],
+}
+
+const FLOOR_RGB: [u8; 3] = [200, 40, 40];
+const FRONT_WALL_RGB: [u8; 3] = [40, 200, 40];
+
+fn room() -> Vec<Quad> {
+    let (w, d, h) = (6.0, 4.0, 2.5);
+    let other = [90, 90, 160];
+    vec![
+        Quad { corners: [[0.0, 0.0, 0.0], [0.0, 0.0, d], [w, 0.0, d], [w, 0.0, 0.0]], rgb: FLOOR_RGB },
+        Quad { corners: [[0.0, h, 0.0], [w, h, 0.0], [w, h, d], [0.0, h, d]], rgb: [230, 230, 230] },
+        Quad { corners: [[0.0, 0.0, 0.0], [w, 0.0, 0.0], [w, h, 0.0], [0.0, h, 0.0]], rgb: FRONT_WALL_RGB },
+        Quad { corners: [[0.0, 0.0, d], [0.0, h, d], [w, h, d], [w, 0.0, d]], rgb: other },
+        Quad { corners: [[0.0, 0.0, 0.0], [0.0, h, 0.0], [0.0, h, d], [0.0, 0.0, d]], rgb: other },
+        Quad { corners: [[w, 0.0, 0.0], [w, 0.0, d], [w, h, d], [w, h, 0.0]], rgb: other },
+    ]
+}
+
+/// Habitat's frame to a z-up file's: world (x, y, z) is file (x, -z, y) (`--up z` turns it back).
+fn z_up(p: [f32; 3]) -> [f32; 3] {
+    [p[0], -p[2], p[1]]
+}
+
+/// The room as a PLY, z up as Matterport3D's: each quad its own four vertices and one
+/// four-sided face (cut as a fan on reading), an extra face property as Matterport3D's.
+fn room_ply(ascii: bool, colours: bool, index_name: &str) -> Vec<u8> {
+    let quads = room();
+    let mut out = format!(
+        "ply\nformat {} 1.0\ncomment a test room\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\n{}element face {}\nproperty list uchar int {index_name}\nproperty int segment_id\nend_header\n",
+        if ascii { "ascii" } else { "binary_little_endian" },
+        4 * quads.len(),
+        if colours { "property uchar red\nproperty uchar green\nproperty uchar blue\n" } else { "" },
+        quads.len()
+    )
+    .into_bytes();
+    for q in &quads {
+        for c in q.corners {
+            let p = z_up(c);
+            if ascii {
+                out.extend(format!("{} {} {}", p[0], p[1], p[2]).bytes());
+                if colours {
+                    out.extend(format!(" {} {} {}", q.rgb[0], q.rgb[1], q.rgb[2]).bytes());
+                }
+                out.push(b'\n');
+            } else {
+                p.iter().for_each(|v| out.extend(v.to_le_bytes()));
+                if colours {
+                    out.extend(q.rgb);
+                }
+            }
+        }
+    }
+    for (i, _) in quads.iter().enumerate() {
+        let v: Vec<i32> = (0..4).map(|k| (4 * i + k) as i32).collect();
+        if ascii {
+            out.extend(format!("4 {} {} {} {} 7\n", v[0], v[1], v[2], v[3]).bytes());
+        } else {
+            out.push(4);
+            v.iter().for_each(|x| out.extend(x.to_le_bytes()));
+            out.extend(7i32.to_le_bytes());
+        }
+    }
+    out
+}
+
+fn record_ok(mesh: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> (vln::format::capture::SceneCapture, String) {
+    let mut args = vec!["record", "--mesh", mesh.to_str().unwrap(), "--out", out.to_str().unwrap(), "--face-size", "32"];
+    args.extend_from_slice(extra);
+    let (code, stdout, err) = vln(&args);
+    assert_eq!(code, 0, "{stdout}\n{err}");
+    (vln::format::capture::SceneCapture::open(out).unwrap(), err)
+}
+
+/// The centre pixel of a node's face: RGB and depth in mm.
+fn centre(capture: &vln::format::capture::SceneCapture, node: usize, face: vln::format::cubemap::CubeFace) -> ([u8; 3], u16) {
+    let cube = capture.cube(node).unwrap();
+    let s = cube.size as usize;
+    let i = (s / 2) * s + s / 2;
+    let f = face.index();
+    ([cube.rgb[f][3 * i], cube.rgb[f][3 * i + 1], cube.rgb[f][3 * i + 2]], cube.depth_mm[f][i])
+}
+
+fn navigable_area(m: &vln::nav::NavMap) -> f64 {
+    m.cells.iter().filter(|&&c| c == 1).count() as f64 * m.resolution * m.resolution
+}
+
+/// The recorded room: one floor at y = 0 whose map is the room less the agent's radius at
+/// every wall; looking down sees the floor at the sensor height, looking along -z (front)
+/// sees the z = 0 wall at the node's own z.
+fn check_room(capture: &vln::format::capture::SceneCapture, floor_rgb: [u8; 3], wall_rgb: [u8; 3]) {
+    use vln::format::cubemap::CubeFace;
+    let h = &capture.header;
+    let p = vln::profile::SensorProfile::r2r_ce();
+    assert_eq!(h.navmaps.len(), 1);
+    let m = &h.navmaps[0];
+    assert!(m.floor_y.abs() < 0.01, "floor at {}", m.floor_y);
+    let area = navigable_area(m);
+    let expected = (6.0 - 2.0 * p.agent_radius) * (4.0 - 2.0 * p.agent_radius);
+    assert!((area - expected).abs() < 0.3, "navigable {area:.3} m², expected {expected:.3} m²");
+    assert!(h.lattice.nodes.len() >= 40, "{} nodes", h.lattice.nodes.len());
+    for (i, n) in h.lattice.nodes.iter().enumerate().step_by(7) {
+        let (rgb, depth) = centre(capture, i, CubeFace::Down);
+        assert_eq!(rgb, floor_rgb, "node {i} at {:?} looking down", n.position);
+        assert!((depth as f64 - 1000.0 * p.sensor_height).abs() <= 1.0, "node {i}: floor at {depth} mm");
+        let (rgb, depth) = centre(capture, i, CubeFace::Front);
+        assert_eq!(rgb, wall_rgb, "node {i} at {:?} looking along -z", n.position);
+        assert!((depth as f64 - 1000.0 * n.position[2]).abs() <= 1.0, "node {i} at {:?}: wall at {depth} mm", n.position);
+    }
+}
+
+#[test]
+fn a_z_up_ply_records_with_its_vertex_colours_binary_and_ascii() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, ascii, index_name) in [("room_bin.ply", false, "vertex_indices"), ("room_ascii.ply", true, "vertex_index")] {
+        let ply = dir.path().join(name);
+        std::fs::write(&ply, room_ply(ascii, true, index_name)).unwrap();
+        let (capture, err) = record_ok(&ply, &dir.path().join(format!("{name}.r2r-ce.mcap")), &["--up", "z"]);
+        assert!(err.contains("vertex colours") && !err.contains("default grey"), "{err}");
+        check_room(&capture, FLOOR_RGB, FRONT_WALL_RGB);
+
+        // Read as y up, the floor stands on its side and the z = 0 wall (6 m x 2.5 m) lies
+        // down as the only floor: --up z is what makes it the room.
+        let (side, _) = record_ok(&ply, &dir.path().join(format!("{name}.side.r2r-ce.mcap")), &[]);
+        assert!(navigable_area(&side.header.navmaps[0]) < 15.0, "read y up, the floor is the wall");
+    }
+
+    // Without vertex colours: the default grey, said on stderr.
+    let ply = dir.path().join("grey.ply");
+    std::fs::write(&ply, room_ply(false, false, "vertex_indices")).unwrap();
+    let (capture, err) = record_ok(&ply, &dir.path().join("grey.r2r-ce.mcap"), &["--up", "z"]);
+    assert!(err.contains("grey.ply") && err.contains("default grey") && err.contains("no vertex colours"), "{err}");
+    check_room(&capture, [128; 3], [128; 3]);
+}
+
+#[test]
+fn bad_ply_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.r2r-ce.mcap");
+    let ply_of = |body: &str| format!("ply\nformat ascii 1.0\n{body}");
+    let cases = [
+        // One wall standing on z = 0 in a z-up file: nothing to stand on.
+        ("wall.ply", ply_of("element vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n4 0 0\n4 0 2.5\n0 0 2.5\n4 0 1 2 3\n"), "no walkable floor"),
+        ("index.ply", ply_of("element vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n3 0 1 9\n"), "face 0 has vertex index 9"),
+        ("points.ply", ply_of("element vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n1 1 0\n"), "no face element"),
+        ("noz.ply", ply_of("element vertex 1\nproperty float x\nproperty float y\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n0 0\n"), "no property z"),
+        ("short.ply", ply_of("element vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n"), "not a readable PLY"),
+        ("junk.ply", "not a ply at all\n".to_string(), "not a readable PLY"),
+    ];
+    for (name, text, says) in cases {
+        let ply = dir.path().join(name);
+        std::fs::write(&ply, text).unwrap();
+        let (code, _, err) = vln(&["record", "--mesh", ply.to_str().unwrap(), "--out", out.to_str().unwrap(), "--up", "z"]);
+        assert_eq!(code, vln::exit_codes::BAD_INPUT, "{name}: {err}");
+        assert!(err.contains(name) && err.contains(says) && !err.contains("panicked"), "{name}: {err}");
+        assert!(!out.exists(), "{name}: nothing written");
+    }
+}
+
+/// The 2 x 2 base colour texture of the floor: texel (column, row).
+const TEXELS: [[u8; 3]; 4] = [[220, 30, 30], [30, 220, 30], [30, 30, 220], [220, 220, 30]];
+const WALL_FACTOR: [f32; 4] = [0.2, 0.4, 0.6, 1.0];
+
+/// The room as a GLB: the floor textured (TEXCOORD_0 = (x / 6, z / 4) over the 2 x 2 texture,
+/// an embedded PNG), the other quads with a material that has the texture too but no texture
+/// coordinates in their primitive, so they take the base colour factor; `turn` maps each
+/// point of Habitat's frame to the file's.
+fn room_glb(turn: fn([f32; 3]) -> [f32; 3]) -> Vec<u8> {
+    let quads = room();
+    let mut png_bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut png_bytes, 2, 2);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().unwrap();
+        w.write_image_data(&TEXELS.concat()).unwrap();
+        w.finish().unwrap();
+    }
+    let mut bin: Vec<u8> = Vec::new();
+    let mut views = vec![];
+    let mut push = |bin: &mut Vec<u8>, bytes: &[u8]| {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        views.push(serde_json::json!({ "buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len() }));
+        bin.extend_from_slice(bytes);
+        views.len() - 1
+    };
+    let mut accessors = vec![];
+    let mut primitive = |bin: &mut Vec<u8>, qs: &[&Quad], uv: bool, material: usize| {
+        let pos: Vec<[f32; 3]> = qs.iter().flat_map(|q| q.corners.map(turn)).collect();
+        let (lo, hi) = (0..3).fold(([f32::MAX; 3], [f32::MIN; 3]), |(mut lo, mut hi), k| {
+            pos.iter().for_each(|p| {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            });
+            (lo, hi)
+        });
+        let v = push(bin, &pos.iter().flatten().flat_map(|c| c.to_le_bytes()).collect::<Vec<u8>>());
+        accessors.push(serde_json::json!({ "bufferView": v, "componentType": 5126, "count": pos.len(), "type": "VEC3", "min": lo, "max": hi }));
+        let mut attributes = serde_json::json!({ "POSITION": accessors.len() - 1 });
+        if uv {
+            let uvs: Vec<f32> = qs.iter().flat_map(|q| q.corners).flat_map(|c| [c[0] / 6.0, c[2] / 4.0]).collect();
+            let v = push(bin, &uvs.iter().flat_map(|c| c.to_le_bytes()).collect::<Vec<u8>>());
+            accessors.push(serde_json::json!({ "bufferView": v, "componentType": 5126, "count": uvs.len() / 2, "type": "VEC2" }));
+            attributes["TEXCOORD_0"] = serde_json::json!(accessors.len() - 1);
+        }
+        let idx: Vec<u32> = (0..qs.len() as u32).flat_map(|i| [0, 1, 2, 0, 2, 3].map(|k| 4 * i + k)).collect();
+        let v = push(bin, &idx.iter().flat_map(|c| c.to_le_bytes()).collect::<Vec<u8>>());
+        accessors.push(serde_json::json!({ "bufferView": v, "componentType": 5125, "count": idx.len(), "type": "SCALAR" }));
+        serde_json::json!({ "attributes": attributes, "indices": accessors.len() - 1, "material": material })
+    };
+    let floor = primitive(&mut bin, &[&quads[0]], true, 0);
+    let rest: Vec<&Quad> = quads[1..].iter().collect();
+    let walls = primitive(&mut bin, &rest, false, 1);
+    let image = push(&mut bin, &png_bytes);
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let json = serde_json::json!({
+        "asset": { "version": "2.0" },
+        "scene": 0,
+        "scenes": [{ "nodes": [0] }],
+        "nodes": [{ "mesh": 0 }],
+        "meshes": [{ "primitives": [floor, walls] }],
+        "materials": [
+            { "pbrMetallicRoughness": { "baseColorTexture": { "index": 0 } } },
+            { "pbrMetallicRoughness": { "baseColorTexture": { "index": 0 }, "baseColorFactor": WALL_FACTOR } },
+        ],
+        "samplers": [{ "magFilter": 9728, "minFilter": 9728 }],
+        "textures": [{ "source": 0, "sampler": 0 }],
+        "images": [{ "bufferView": image, "mimeType": "image/png" }],
+        "buffers": [{ "byteLength": bin.len() }],
+        "bufferViews": views,
+        "accessors": accessors,
+    });
+    let mut j = serde_json::to_vec(&json).unwrap();
+    while j.len() % 4 != 0 {
+        j.push(b' ');
+    }
+    let mut out = Vec::new();
+    out.extend(b"glTF");
+    out.extend(2u32.to_le_bytes());
+    out.extend(((12 + 8 + j.len() + 8 + bin.len()) as u32).to_le_bytes());
+    out.extend((j.len() as u32).to_le_bytes());
+    out.extend(b"JSON");
+    out.extend(j);
+    out.extend((bin.len() as u32).to_le_bytes());
+    out.extend(b"BIN\0");
+    out.extend(bin);
+    out
+}
+
+#[test]
+fn a_textured_glb_shows_its_texels_and_z_up_records_the_same_capture() {
+    use vln::format::cubemap::CubeFace;
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("room.glb");
+    std::fs::write(&glb, room_glb(|p| p)).unwrap();
+    let (capture, err) = record_ok(&glb, &dir.path().join("room.r2r-ce.mcap"), &[]);
+    // The walls' primitive has no texture coordinates: material colour, said on stderr.
+    assert!(err.contains("room.glb") && err.contains("10 of 12 triangles have no base colour texture") && err.contains("10 by their material's base colour"), "{err}");
+    let wall: [u8; 3] = std::array::from_fn(|k| (WALL_FACTOR[k] * 255.0 + 0.5) as u8);
+    let h = &capture.header;
+    let mut seen = [0usize; 4];
+    for (i, n) in h.lattice.nodes.iter().enumerate() {
+        let [x, _, z] = n.position;
+        // The texel under the node, away from the texel borders at x = 3 and z = 2.
+        if (x - 3.0).abs() < 0.25 || (z - 2.0).abs() < 0.25 {
+            continue;
+        }
+        let t = (x > 3.0) as usize + 2 * (z > 2.0) as usize;
+        let (rgb, _) = centre(&capture, i, CubeFace::Down);
+        assert_eq!(rgb, TEXELS[t], "node {i} at {:?} looking down", n.position);
+        let (rgb, depth) = centre(&capture, i, CubeFace::Front);
+        assert_eq!(rgb, wall, "node {i}");
+        assert!((depth as f64 - 1000.0 * z).abs() <= 1.0, "node {i}: wall at {depth} mm");
+        seen[t] += 1;
+    }
+    assert!(seen.iter().all(|&s| s > 0), "every texel seen from some node: {seen:?}");
+
+    // The same room written z up and read with --up z: the same maps, lattice and pixels.
+    let glb_z = dir.path().join("room_z.glb");
+    std::fs::write(&glb_z, room_glb(z_up)).unwrap();
+    let (turned, _) = record_ok(&glb_z, &dir.path().join("room_z.r2r-ce.mcap"), &["--up", "z", "--scene-id", "room"]);
+    let t = &turned.header;
+    assert_eq!(t.navmaps.len(), h.navmaps.len());
+    for (a, b) in h.navmaps.iter().zip(&t.navmaps) {
+        assert_eq!((a.origin, a.width, a.height, a.floor_y), (b.origin, b.width, b.height, b.floor_y));
+        assert!(a.cells == b.cells, "navmaps differ");
+    }
+    assert_eq!(h.lattice.nodes.iter().map(|n| n.position).collect::<Vec<_>>(), t.lattice.nodes.iter().map(|n| n.position).collect::<Vec<_>>());
+    assert_eq!(h.graph.viewpoints.len(), t.graph.viewpoints.len());
+    for i in (0..h.lattice.nodes.len()).step_by(5) {
+        assert!(capture.cube(i).unwrap() == turned.cube(i).unwrap(), "node {i}: cube faces differ");
+    }
+    // Read y up, the z-up room is another scene (the z = 0 wall as its floor).
+    let (side, _) = record_ok(&glb_z, &dir.path().join("side.r2r-ce.mcap"), &[]);
+    assert!(navigable_area(&side.header.navmaps[0]) < 15.0, "read y up, the floor is the wall");
+}
