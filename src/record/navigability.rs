@@ -5,7 +5,8 @@
 //! 2. a surface is walkable when its winding normal is within `max_slope` of up and the free
 //!    height to the next surface above is at least the agent's height;
 //! 3. walkable surfaces of 4-neighbouring cells join when their heights differ by at most the
-//!    step height (`max_climb`): connected regions;
+//!    step height (`max_climb`): connected regions; a region that holds storeys at least one
+//!    agent height apart (joined by stairs) is split into them (`split_storeys`);
 //! 4. floors: regions of at least `min_floor_area`, largest first, each at its median height;
 //!    a region within one agent height of a floor already taken (a bed, a table top) is no
 //!    floor of its own;
@@ -123,10 +124,13 @@ pub fn floor_maps(caster: &Caster, s: &NavSettings) -> Vec<NavMap> {
         let r = find(&mut parent, a);
         members.entry(r).or_default().push(a);
     }
-    let mut regions: Vec<(usize, Vec<usize>)> = members.into_iter().collect();
-    // Largest first; ties by the root (the region's first span in row-major order).
-    regions.sort_by(|a, b| b.1.len().cmp(&a.1.len()).then(a.0.cmp(&b.0)));
     let min_cells = (s.min_floor_area / (res * res)).ceil() as usize;
+    // Storeys joined by stairs are one connected region: split each into its storeys. Each
+    // part keyed by its first span (for a whole region that is its root: roots are the
+    // smallest span of their set).
+    let mut regions: Vec<(usize, Vec<usize>)> = members.into_values().flat_map(|spans| split_storeys(spans, &ys, s, min_cells)).map(|p| (p[0], p)).collect();
+    // Largest first; ties by the first span in row-major order.
+    regions.sort_by(|a, b| b.1.len().cmp(&a.1.len()).then(a.0.cmp(&b.0)));
     let mut floors: Vec<(f64, Vec<usize>)> = Vec::new();
     for (_, spans) in regions {
         if spans.len() < min_cells.max(1) {
@@ -176,6 +180,47 @@ pub fn floor_maps(caster: &Caster, s: &NavSettings) -> Vec<NavMap> {
             m
         })
         .collect()
+}
+
+/// A connected region's storeys: heights that hold at least `min_cells` spans within one
+/// `max_climb` of each other (a floor, not a stair step or a ramp's slice), taken densest
+/// first, each at least `agent_height` from those already taken (so a sunken room or a
+/// split level a few steps down stays with its floor). With two or more, every span goes to
+/// the storey nearest its height (a stairway splits at mid-height); with one the region is
+/// kept whole. Spans keep their ascending order within each part.
+fn split_storeys(spans: Vec<usize>, ys: &[f32], s: &NavSettings, min_cells: usize) -> Vec<Vec<usize>> {
+    let mut h: Vec<f32> = spans.iter().map(|&a| ys[a]).collect();
+    h.sort_by(f32::total_cmp);
+    let (window, apart) = (s.max_climb as f32, s.agent_height as f32);
+    let mut levels: Vec<f32> = Vec::new();
+    loop {
+        let free: Vec<f32> = h.iter().copied().filter(|y| levels.iter().all(|l| (y - l).abs() >= apart)).collect();
+        // The densest run of heights spanning at most `window` (the lowest on ties).
+        let (mut best, mut j) = (None::<(usize, usize)>, 0);
+        for i in 0..free.len() {
+            while free[i] - free[j] > window {
+                j += 1;
+            }
+            if best.is_none_or(|(bj, bi)| i - j > bi - bj) {
+                best = Some((j, i));
+            }
+        }
+        match best {
+            Some((j, i)) if i - j + 1 >= min_cells.max(1) => levels.push(free[(i + j) / 2]),
+            _ => break,
+        }
+    }
+    if levels.len() <= 1 {
+        return vec![spans];
+    }
+    levels.sort_by(f32::total_cmp);
+    let mut parts = vec![Vec::new(); levels.len()];
+    for a in spans {
+        let k = (0..levels.len()).min_by(|&p, &q| (ys[a] - levels[p]).abs().total_cmp(&(ys[a] - levels[q]).abs())).unwrap_or(0);
+        parts[k].push(a);
+    }
+    parts.retain(|p| !p.is_empty());
+    parts
 }
 
 /// Cells whose centre is within the agent radius (horizontally) of any geometry in the

@@ -370,3 +370,69 @@ fn a_textured_glb_shows_its_texels_and_z_up_records_the_same_capture() {
     let (side, _) = record_ok(&glb_z, &dir.path().join("side.r2r-ce.mcap"), &[]);
     assert!(navigable_area(&side.header.navmaps[0]) < 15.0, "read y up, the floor is the wall");
 }
+
+/// A horizontal quad over [x0, x1] x [z0, z1] at height y, facing up or down.
+fn level(x0: f32, x1: f32, z0: f32, z1: f32, y: f32, up: bool, rgb: [u8; 3]) -> Quad {
+    let corners = if up { [[x0, y, z0], [x0, y, z1], [x1, y, z1], [x1, y, z0]] } else { [[x0, y, z0], [x1, y, z0], [x1, y, z1], [x0, y, z1]] };
+    Quad { corners, rgb }
+}
+
+fn quads_glb(quads: &[Quad]) -> Vec<u8> {
+    let mut t = vln::synth::mesh::Triangles { positions: vec![], normals: vec![], colours: vec![], indices: vec![] };
+    for q in quads {
+        let base = t.positions.len() as u32;
+        t.positions.extend(q.corners);
+        t.normals.extend([[0.0, 1.0, 0.0]; 4]);
+        t.colours.extend([[q.rgb[0], q.rgb[1], q.rgb[2], 255]; 4]);
+        t.indices.extend([0, 1, 2, 0, 2, 3].map(|k| base + k));
+    }
+    vln::synth::mesh::glb_bytes(&t).unwrap()
+}
+
+#[test]
+fn two_storeys_joined_by_stairs_record_one_map_per_floor() {
+    // 8 m x 4 m, ground floor at 0, upper floor at 3 m (its underside at 2.8 m) with a hole
+    // over a 1 m wide stairway along the z = 4 wall: 16 steps of 0.1875 m rise (under the
+    // 0.2 m step height) and 0.25 m tread from x = 2 to x = 6, roof at 5.5 m. The stairs
+    // join both storeys into one connected walkable region.
+    let (w, d, roof) = (8.0f32, 4.0f32, 5.5f32);
+    let grey = [150, 150, 150];
+    let mut quads = vec![level(0.0, w, 0.0, d, 0.0, true, [180, 120, 80]), level(0.0, w, 0.0, d, roof, false, grey)];
+    for (x0, x1, z0, z1) in [(0.0, w, 0.0, 3.0), (0.0, 2.0, 3.0, d), (6.0, w, 3.0, d)] {
+        quads.push(level(x0, x1, z0, z1, 3.0, true, [80, 120, 180]));
+        quads.push(level(x0, x1, z0, z1, 2.8, false, grey));
+    }
+    for k in 1..=16 {
+        let x0 = 2.0 + (k - 1) as f32 * 0.25;
+        quads.push(level(x0, x0 + 0.25, 3.0, d, k as f32 * 0.1875, true, [200, 200, 60]));
+    }
+    quads.push(Quad { corners: [[0.0, 0.0, 0.0], [w, 0.0, 0.0], [w, roof, 0.0], [0.0, roof, 0.0]], rgb: grey });
+    quads.push(Quad { corners: [[0.0, 0.0, d], [0.0, roof, d], [w, roof, d], [w, 0.0, d]], rgb: grey });
+    quads.push(Quad { corners: [[0.0, 0.0, 0.0], [0.0, roof, 0.0], [0.0, roof, d], [0.0, 0.0, d]], rgb: grey });
+    quads.push(Quad { corners: [[w, 0.0, 0.0], [w, 0.0, d], [w, roof, d], [w, roof, 0.0]], rgb: grey });
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("two_storeys.glb");
+    std::fs::write(&glb, quads_glb(&quads)).unwrap();
+    let out = dir.path().join("two_storeys.r2r-ce.mcap");
+    let (code, stdout, err) = vln(&["record", "--mesh", glb.to_str().unwrap(), "--out", out.to_str().unwrap(), "--face-size", "16"]);
+    assert_eq!(code, 0, "{stdout}\n{err}");
+    assert!(stdout.contains("2 floor(s)"), "{stdout}");
+    let capture = vln::format::capture::SceneCapture::open(&out).unwrap();
+    let h = &capture.header;
+    let ys: Vec<f64> = h.navmaps.iter().map(|m| m.floor_y).collect();
+    assert!(ys.len() == 2 && ys[0].abs() < 0.01 && (ys[1] - 3.0).abs() < 0.01, "floors at {ys:?}");
+    assert_eq!(h.meta.floors.iter().map(|f| f.y).collect::<Vec<_>>(), ys);
+    for m in &h.navmaps {
+        // Each storey's own floor (measured 29.4 and 27.3 m²: about 30 m² less the radius at
+        // the walls and edges, with its half of the stairs), not the other storey as well.
+        let area = navigable_area(m);
+        assert!((22.0..34.0).contains(&area), "floor {} at {}: {area:.2} m²", m.floor, m.floor_y);
+    }
+    for f in 0..2u32 {
+        let nodes: Vec<_> = h.lattice.nodes.iter().filter(|n| n.floor == f).collect();
+        assert!(nodes.len() >= 60, "floor {f}: {} nodes", nodes.len());
+        assert!(nodes.iter().all(|n| n.position[1] == ys[f as usize]), "floor {f}'s nodes at its height");
+    }
+    // Two graphs, one per floor, viewpoints on both.
+    assert!(h.graph.viewpoints.iter().any(|v| v.position[1].abs() < 0.01) && h.graph.viewpoints.iter().any(|v| (v.position[1] - 3.0).abs() < 0.01), "viewpoints on both floors");
+}
