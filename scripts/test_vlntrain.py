@@ -249,6 +249,57 @@ class Modules(unittest.TestCase):
         self.assertTrue(hasattr(late, "sem") and hasattr(late, "rgb") and hasattr(late, "depth"))
 
 
+class UntrainedModules(unittest.TestCase):
+    """models.UNTRAINED (OVL-MAP's and monoVLN's modules): defined and exported, never trained."""
+
+    def test_outside_the_trained_sets_and_tree(self):
+        self.assertEqual(set(M.UNTRAINED) & {s for v in M.SETS.values() for s in v}, set())
+        self.assertEqual(set(M.UNTRAINED) & {s for v in M.FOLDERS.values() for s in v}, set())
+        self.assertNotIn(M.UNTRAINED_SET, M.SETS)
+        self.assertNotIn(M.UNTRAINED_SET, M.FOLDERS)
+        import export_checkpoints as E
+        self.assertEqual({M.STEMS[s][0] for s in M.UNTRAINED} | {M.STEMS[s][0] for v in M.SETS.values() for s in v},
+                         set(E.CONTRACTS))  # every contract has a module
+
+    def test_recurrent_cells_are_pytorchs(self):
+        torch.manual_seed(0)
+        x, h, c = torch.randn(3, 10), torch.randn(3, 6), torch.randn(3, 6)
+        ours, ref = M.LSTMCell(10, 6), torch.nn.LSTMCell(10, 6)
+        with torch.no_grad():
+            ref.weight_ih.copy_(ours.ih.weight)
+            ref.bias_ih.copy_(ours.ih.bias)
+            ref.weight_hh.copy_(ours.hh.weight)
+            ref.bias_hh.zero_()
+            for a, b in zip(ours(x, h, c), ref(x, (h, c))):
+                self.assertLess((a - b).abs().max().item(), 1e-6)
+        ours, ref = M.GRUCell(10, 6), torch.nn.GRUCell(10, 6)
+        with torch.no_grad():
+            ref.weight_ih.copy_(ours.ih.weight)
+            ref.bias_ih.copy_(ours.ih.bias)
+            ref.weight_hh.copy_(ours.hh.weight)
+            ref.bias_hh.copy_(ours.hh.bias)
+            self.assertLess((ours(x, h) - ref(x, h)).abs().max().item(), 1e-6)
+
+    def test_masked_view_tokens_are_zero(self):
+        """mono_view_encoder: a masked token's patch content does not reach the output."""
+        m = M.build("mono_view_encoder", M.arch_for("mono_view_encoder", "tiny")).eval()
+        x = torch.randn(2, 256, 32, 32)
+        mask = torch.zeros(2, 64)
+        mask[:, 9] = 1.0  # token 9 = patch (1, 1): rows 4-7, columns 4-7
+        y = x.clone()
+        y[:, :, 4:8, 4:8] = torch.randn(2, 256, 4, 4)
+        with torch.no_grad():
+            self.assertLess((m(x, mask) - m(y, mask)).abs().max().item(), 1e-6)
+            self.assertGreater((m(x, mask * 0) - m(y, mask * 0)).abs().max().item(), 1e-4)
+
+    def test_batchnorm_folds(self):
+        from vlntrain.nn import fold_batchnorm
+        import copy
+        for stem in ("mobilesam_image", "mono_bev_waypoint"):
+            m = M.build(stem, M.arch_for(stem, "tiny")).eval()
+            fold_batchnorm(copy.deepcopy(m))  # raises on a BatchNorm not after a conv
+
+
 class Float16Export(unittest.TestCase):
     def test_folded_and_rounded_modules_compute_the_same(self):
         from vlntrain.nn import fold_batchnorm, round_to_float16

@@ -21,8 +21,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .nn import (Block, GraphLayer, additive_mask, conv_bn, l2norm, lengths_mask, neighbour_mask, positions,
-                 stage)
+from .nn import (Attention, Block, FeedForward, GraphLayer, additive_mask, conv_bn, l2norm, lengths_mask,
+                 neighbour_mask, positions, stage)
 
 SCRIPTS = Path(__file__).resolve().parent.parent
 if str(SCRIPTS) not in sys.path:
@@ -447,6 +447,317 @@ class LandmarkScorer(nn.Module):
 
 
 # -------------------------------------------------------------------------------------------
+# Defined and export-checked, not trained (UNTRAINED below): OVL-MAP's and monoVLN's modules
+# -------------------------------------------------------------------------------------------
+class LSTMCell(nn.Module):
+    """One LSTM step (PyTorch's gate order i, f, g, o) from two Linear layers: nn.LSTMCell's
+    aten::lstm_cell has no TorchScript ONNX export."""
+
+    def __init__(self, din, state):
+        super().__init__()
+        self.ih = nn.Linear(din, 4 * state)
+        self.hh = nn.Linear(state, 4 * state, bias=False)
+
+    def forward(self, x, h, c):
+        i, f, g, o = (self.ih(x) + self.hh(h)).chunk(4, -1)
+        c2 = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        return torch.sigmoid(o) * torch.tanh(c2), c2
+
+
+class GRUCell(nn.Module):
+    """One GRU step (PyTorch's formulation: r gates the hidden part of n)."""
+
+    def __init__(self, din, state):
+        super().__init__()
+        self.ih = nn.Linear(din, 3 * state)
+        self.hh = nn.Linear(state, 3 * state)
+
+    def forward(self, x, h):
+        xr, xz, xn = self.ih(x).chunk(3, -1)
+        hr, hz, hn = self.hh(h).chunk(3, -1)
+        r, z = torch.sigmoid(xr + hr), torch.sigmoid(xz + hz)
+        n = torch.tanh(xn + r * hn)
+        return (1.0 - z) * n + z * h
+
+
+def polar(pg):
+    """(B,2) (distance, angle) -> (B,3) (distance, cos, sin), as habitat embeds a point goal."""
+    return torch.cat([pg[:, :1], torch.cos(pg[:, 1:2]), torch.sin(pg[:, 1:2])], -1)
+
+
+class LayerNorm2d(nn.Module):
+    """LayerNorm over the channels of every pixel of (N,C,H,W) (SAM's neck)."""
+
+    def __init__(self, c, eps=1e-6):
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(c))
+        self.bias = nn.Parameter(torch.zeros(c))
+        self.eps = eps
+
+    def forward(self, x):
+        u = x.mean(1, keepdim=True)
+        s = ((x - u) ** 2).mean(1, keepdim=True)
+        return (x - u) * torch.rsqrt(s + self.eps) * self.weight[:, None, None] + self.bias[:, None, None]
+
+
+class LsegImage(nn.Module):
+    """lseg_image: (N,3,224,224) LSeg-normalised -> (N,512,H,W) pixel embeddings, L2-normalised
+    per pixel (LSeg, Li et al. 2022, Sec. 3: a ViT image encoder, DPT's reassemble and fusion
+    decoder, a 1x1 projection to CLIP's 512-d text space, normalised before the dot product with
+    the label features). In miniature: 16 x 16 patches (a conv, as ViT's patch embedding) to a
+    14 x 14 grid, pre-LN transformer layers (ViT-L/16's 24 in LSeg), DPT's reassemble of the
+    patch tokens (readout "ignore") to a map, `ups` fusion stages of x2 bilinear upsampling +
+    a residual conv unit, the 512-d projection. H = W = 14 * 2**ups (LSeg: 112 = 224 / 2;
+    default 56)."""
+    input_names = ("rgb",)
+
+    def __init__(self, width=64, layers=2, heads=4, ff=128, patch=16, head=32, ups=2, out=512):
+        super().__init__()
+        self.side = 224 // patch
+        self.patch = nn.Conv2d(3, width, patch, patch)
+        self.pos = nn.Parameter(torch.randn(1, self.side * self.side, width) * 0.02)
+        self.blocks = nn.ModuleList([Block(width, heads, ff, 0.0, pre_ln=True) for _ in range(layers)])
+        self.ln = nn.LayerNorm(width)
+        self.reassemble = nn.Conv2d(width, head, 1)
+        self.fuse = nn.ModuleList([nn.Sequential(nn.Conv2d(head, head, 3, 1, 1), nn.ReLU(), nn.Conv2d(head, head, 3, 1, 1))
+                                   for _ in range(ups)])
+        self.proj = nn.Conv2d(head, out, 1)
+
+    def forward(self, rgb):
+        x = self.patch(rgb).flatten(2).transpose(1, 2) + self.pos  # (N,196,w)
+        for b in self.blocks:
+            x = b(x)
+        x = self.ln(x)
+        y = self.reassemble(x.transpose(1, 2).reshape(-1, x.shape[2], self.side, self.side))
+        for f in self.fuse:  # DPT fusion: x2 bilinear, residual conv unit
+            y = F.interpolate(y, scale_factor=2.0, mode="bilinear", align_corners=True)
+            y = F.relu(y + f(y))
+        y = self.proj(y)
+        return y * torch.rsqrt((y * y).sum(1, keepdim=True) + 1e-12)
+
+
+class OvlWaypoint(nn.Module):
+    """ovl_waypoint, OVL-MAP Sec. III-C (Eq. 6-7): map cells Linear(512, w) as queries of a
+    cross-modal transformer layer over the instruction (text K and V, masked), M~ = LN(M +
+    Attn(Q=M, K=V=I)), LN(M~ + FFN); region pooling as attention pooling over the observed cells
+    (map_mask); f_r = ReLU(Lin(rgb)), f_d = ReLU(Lin(depth)); an LSTM step over [pooled map;
+    f_r; f_d] (Eq. 6); the sub-goal y = W_a h + b_a (Eq. 7, (forward, left) metres) and the
+    episode's STOP logit from h. State S = `state` (h and c each)."""
+    input_names = ("map_features", "map_mask", "txt_embeds", "txt_masks", "rgb_features", "depth_features", "h", "c")
+
+    def __init__(self, width=64, heads=4, ff=128, proj=64, state=96):
+        super().__init__()
+        self.state_size = state
+        self.map = nn.Linear(512, width)
+        self.cross = Attention(width, heads, ctx_width=768)
+        self.ln1 = nn.LayerNorm(width)
+        self.ff = FeedForward(width, ff)
+        self.ln2 = nn.LayerNorm(width)
+        self.pool = nn.Linear(width, 1)
+        self.rgb = nn.Linear(512, proj)
+        self.depth = nn.Linear(2048, proj)
+        self.lstm = LSTMCell(width + 2 * proj, state)
+        self.waypoint = nn.Linear(state, 2)
+        self.stop = nn.Linear(state, 1)
+
+    def forward(self, map_features, map_mask, txt_embeds, txt_masks, rgb_features, depth_features, h, c):
+        m = self.map(map_features.reshape(map_features.shape[0], -1, 512))  # (B,G*G,w)
+        t = self.ln1(m + self.cross(m, ctx=txt_embeds, add_mask=additive_mask(txt_masks, m.dtype)))
+        t = self.ln2(t + self.ff(t))
+        seen = map_mask.reshape(map_mask.shape[0], -1).to(t.dtype)
+        # unobserved cells out (exactly -10000, not added to the score: a map with nothing observed
+        # pools uniformly, the same in float32 and float64)
+        sc = self.pool(t).squeeze(-1)
+        a = torch.softmax(torch.where(seen > 0, sc, torch.full_like(sc, -10000.0)), -1)
+        pooled = (a.unsqueeze(-1) * t).sum(1)
+        x = torch.cat([pooled, F.relu(self.rgb(rgb_features)), F.relu(self.depth(depth_features.flatten(1)))], -1)
+        h2, c2 = self.lstm(x, h, c)
+        return self.waypoint(h2), self.stop(h2), h2, c2
+
+
+class PointGoalPolicy(nn.Module):
+    """pointgoal_policy: DD-PPO's point-goal policy (Wijmans et al. 2020) in habitat's
+    PointNavBaselineNet shape: 2x average-pooled depth through SimpleCNN (8/4, 4/2, 3/1 convs,
+    ReLU, Linear), the goal as (distance, cos, sin) through a Linear, the previous action
+    embedded (0 start, 1 + action), one GRU step (DD-PPO's 2-layer LSTM has two state tensors;
+    the contract's one `rnn_state` is a GRU's), logits over STOP, FORWARD, LEFT, RIGHT."""
+    input_names = ("depth", "pointgoal", "prev_action", "rnn_state")
+
+    def __init__(self, ch=(16, 32, 16), feat=128, emb=16, state=128):
+        super().__init__()
+        a, b, c = ch
+        self.state_size = state
+        self.cnn = nn.Sequential(nn.Conv2d(1, a, 8, 4), nn.ReLU(), nn.Conv2d(a, b, 4, 2), nn.ReLU(),
+                                 nn.Conv2d(b, c, 3, 1), nn.ReLU())  # 128 -> 31 -> 14 -> 12
+        self.visual = nn.Linear(c * 12 * 12, feat)
+        self.goal = nn.Linear(3, emb)
+        self.action = nn.Embedding(5, emb)
+        self.gru = GRUCell(feat + 2 * emb, state)
+        self.logits = nn.Linear(state, 4)
+
+    def forward(self, depth, pointgoal, prev_action, rnn_state):
+        x = self.cnn(F.avg_pool2d(depth.permute(0, 3, 1, 2), 2))
+        v = F.relu(self.visual(x.flatten(1)))
+        h = self.gru(torch.cat([v, self.goal(polar(pointgoal)), self.action(prev_action)], -1), rnn_state)
+        return self.logits(h), h
+
+
+class OvlVelocity(nn.Module):
+    """ovl_velocity, OVL-MAP's low-level policy (Robo-VLN's executor, Eq. 10-11): an LSTM step
+    over [f_r; f_d; a_t^h] (f_r, f_d: ReLU(Lin) of the CLIP and depth features, a_t^h the
+    sub-goal as (distance, cos, sin) through Linear + ReLU), then a sigmoid head over [h_t^l;
+    a_{t-1}^l] giving (linear, angular) velocity in [0, 1] and the sub-goal's stop probability."""
+    input_names = ("rgb_features", "depth_features", "subgoal", "prev_velocity", "h", "c")
+
+    def __init__(self, proj=64, emb=16, state=96):
+        super().__init__()
+        self.state_size = state
+        self.rgb = nn.Linear(512, proj)
+        self.depth = nn.Linear(2048, proj)
+        self.subgoal = nn.Linear(3, emb)
+        self.lstm = LSTMCell(2 * proj + emb, state)
+        self.head = nn.Linear(state + 2, 3)
+
+    def forward(self, rgb_features, depth_features, subgoal, prev_velocity, h, c):
+        x = torch.cat([F.relu(self.rgb(rgb_features)), F.relu(self.depth(depth_features.flatten(1))),
+                       F.relu(self.subgoal(polar(subgoal)))], -1)
+        h2, c2 = self.lstm(x, h, c)
+        y = torch.sigmoid(self.head(torch.cat([h2, prev_velocity], -1)))
+        return y[:, :2], y[:, 2:], h2, c2
+
+
+class MBConv(nn.Module):
+    """TinyViT's MBConv: 1x1 expand, 3x3 depthwise, 1x1 project (Conv + BN each), residual."""
+
+    def __init__(self, c, expand=2):
+        super().__init__()
+        e = c * expand
+        self.body = nn.Sequential(nn.Conv2d(c, e, 1, bias=False), nn.BatchNorm2d(e), nn.GELU(),
+                                  nn.Conv2d(e, e, 3, 1, 1, groups=e, bias=False), nn.BatchNorm2d(e), nn.GELU(),
+                                  nn.Conv2d(e, c, 1, bias=False), nn.BatchNorm2d(c))
+
+    def forward(self, x):
+        return F.gelu(x + self.body(x))
+
+
+class WindowBlock(nn.Module):
+    """TinyViT's attention block on a (N,C,64,64) map: pre-LN attention within `window` x
+    `window` windows, a residual depthwise 3x3 conv (TinyViT's local conv), pre-LN MLP."""
+
+    def __init__(self, c, heads, ff, window=8, side=64):
+        super().__init__()
+        self.c, self.w, self.nw, self.side = c, window, side // window, side  # Python ints: fixed sizes in the file
+        self.ln1 = nn.LayerNorm(c)
+        self.attn = Attention(c, heads)
+        self.local = nn.Sequential(nn.Conv2d(c, c, 3, 1, 1, groups=c, bias=False), nn.BatchNorm2d(c))
+        self.ln2 = nn.LayerNorm(c)
+        self.ff = FeedForward(c, ff)
+
+    def forward(self, x):
+        n, c, w, nw, s = x.shape[0], self.c, self.w, self.nw, self.side
+        t = x.reshape(n, c, nw, w, nw, w).permute(0, 2, 4, 3, 5, 1).reshape(n * nw * nw, w * w, c)  # windows
+        t = t + self.attn(self.ln1(t))
+        x = t.reshape(n, nw, nw, w, w, c).permute(0, 5, 1, 3, 2, 4).reshape(n, c, s, s)
+        x = x + self.local(x)
+        t = x.reshape(n, c, s * s).transpose(1, 2)
+        t = t + self.ff(self.ln2(t))
+        return t.transpose(1, 2).reshape(n, c, s, s)
+
+
+class MobileSamImage(nn.Module):
+    """mobilesam_image: (N,3,1024,1024) ImageNet-normalised -> (N,256,64,64): MobileSAM's image
+    encoder (Zhang et al. 2023: TinyViT-5M distilled from SAM's ViT-H, then SAM's neck) in
+    miniature. TinyViT's patch embedding is two stride-2 3x3 convs (1/4); here a 4 x 4
+    stride-4 conv does it in one step, then a stride-2 conv to 1/8 (the early downsampling keeps
+    1024 x 1024 cheap), an MBConv stage, patch merging (stride-2 conv) to the 64 x 64 grid (1/16,
+    where MobileSAM keeps its last stages), window-attention blocks (8 x 8 windows, TinyViT's
+    local conv), and SAM's neck: 1x1 conv to 256, LayerNorm2d, 3x3 conv, LayerNorm2d (256 wide
+    at every preset: the contract's channels)."""
+    input_names = ("rgb",)
+
+    def __init__(self, ch=(16, 32, 64), mbconv=1, blocks=1, heads=4, ff=128, neck=256):
+        super().__init__()
+        a, b, c = ch
+        self.embed = nn.Sequential(conv_bn(3, a, 4, 4, 0), conv_bn(a, b, 3, 2))  # 256, 128
+        self.conv_stage = nn.Sequential(*[MBConv(b) for _ in range(mbconv)])
+        self.merge = conv_bn(b, c, 3, 2)  # 64
+        self.blocks = nn.ModuleList([WindowBlock(c, heads, ff) for _ in range(blocks)])
+        self.neck = nn.Sequential(nn.Conv2d(c, neck, 1, bias=False), LayerNorm2d(neck),
+                                  nn.Conv2d(neck, neck, 3, 1, 1, bias=False), LayerNorm2d(neck))
+
+    def forward(self, rgb):
+        x = self.merge(self.conv_stage(self.embed(rgb)))
+        for blk in self.blocks:
+            x = blk(x)
+        return self.neck(x)
+
+
+class UNet(nn.Module):
+    """A two-level U-Net on 192 x 192 (down 96, 48; up with skip concatenation)."""
+
+    def __init__(self, cin, w, cout):
+        super().__init__()
+        self.e1 = conv_bn(cin, w, 3)
+        self.e2 = conv_bn(w, 2 * w, 3, 2)  # 96
+        self.e3 = conv_bn(2 * w, 2 * w, 3, 2)  # 48
+        self.d2 = conv_bn(4 * w, 2 * w, 3)
+        self.d1 = conv_bn(3 * w, w, 3)
+        self.out = nn.Conv2d(w, cout, 1)
+
+    def forward(self, x):
+        e1 = self.e1(x)
+        e2 = self.e2(e1)
+        e3 = self.e3(e2)
+        d2 = self.d2(torch.cat([F.interpolate(e3, scale_factor=2.0, mode="nearest"), e2], 1))
+        d1 = self.d1(torch.cat([F.interpolate(d2, scale_factor=2.0, mode="nearest"), e1], 1))
+        return self.out(d1)
+
+
+class MonoBevWaypoint(nn.Module):
+    """mono_bev_waypoint, monoVLN Sec. 3.4: the field's BEV features (B,256,192,192) reduced by a
+    1x1 conv, a first U-Net completing the features of unobserved cells, a second predicting the
+    waypoint heatmap logits (B,192,192)."""
+    input_names = ("bev_features",)
+
+    def __init__(self, width=16):
+        super().__init__()
+        self.reduce = conv_bn(256, width, 1, 1, 0)
+        self.complete = UNet(width, width, width)
+        self.heat = UNet(width, width, 1)
+
+    def forward(self, bev_features):
+        x = self.reduce(bev_features)
+        x = F.relu(x + self.complete(x))
+        return self.heat(x).squeeze(1)
+
+
+class MonoViewEncoder(nn.Module):
+    """mono_view_encoder, monoVLN Sec. 3.5 (implicit partial completion): an MAE-style ViT over
+    the rendered panorama feature map (N,256,32,32): 4 x 4 patches (a stride-4 conv) give 8 x 8
+    tokens, tokens with token_mask 1 set to zero (unobserved, or MAE's random masking), position
+    embeddings, a [CLS] token, pre-LN layers, LayerNorm; the [CLS] token through a Linear to
+    CLIP's 512 (the features IPC aligns to CLIP's image features)."""
+    input_names = ("feature_map", "token_mask")
+
+    def __init__(self, width=64, layers=2, heads=4, ff=128, out=512):
+        super().__init__()
+        self.patch = nn.Conv2d(256, width, 4, 4)
+        self.pos = nn.Parameter(torch.randn(1, 64, width) * 0.02)
+        self.cls = nn.Parameter(torch.randn(1, 1, width) * 0.02)
+        self.blocks = nn.ModuleList([Block(width, heads, ff, 0.0, pre_ln=True) for _ in range(layers)])
+        self.ln = nn.LayerNorm(width)
+        self.proj = nn.Linear(width, out)
+
+    def forward(self, feature_map, token_mask):
+        t = self.patch(feature_map).flatten(2).transpose(1, 2)  # (N,64,w), token k = patch (k / 8, k % 8)
+        t = t * (1.0 - token_mask).unsqueeze(-1) + self.pos
+        x = torch.cat([self.cls.expand(t.shape[0], -1, -1), t], 1)
+        for b in self.blocks:
+            x = b(x)
+        return self.proj(self.ln(x)[:, 0])
+
+
+# -------------------------------------------------------------------------------------------
 # The model set: file stems, contracts, variants, architectures
 # -------------------------------------------------------------------------------------------
 def tokenizer_json(kind):
@@ -490,6 +801,15 @@ STEMS = {
     "mvtopo_fusion_early": ("mvtopo_fusion", "early-max", MvTopoFusion, None, dict(fusion="early", pool="max", width=64)),
     "mvtopo_fusion_none": ("mvtopo_fusion", "none", MvTopoFusion, None, dict(fusion="none", pool="max", width=64)),
     "mvtopo_panorama_encoder": ("mvtopo_panorama_encoder", "default", MvTopoPanoramaEncoder, None, dict(_T64)),
+    # UNTRAINED: defined and export-checked, in no training set and not in models/trained
+    "lseg_image": ("lseg_image", "default", LsegImage, None, dict(_T64, patch=16, head=32, ups=2)),
+    "ovl_waypoint": ("ovl_waypoint", "default", OvlWaypoint, None, dict(width=64, heads=4, ff=128, proj=64, state=96)),
+    "pointgoal_policy": ("pointgoal_policy", "default", PointGoalPolicy, None, dict(ch=[16, 32, 16], feat=128, emb=16, state=128)),
+    "ovl_velocity": ("ovl_velocity", "default", OvlVelocity, None, dict(proj=64, emb=16, state=96)),
+    "mobilesam_image": ("mobilesam_image", "default", MobileSamImage, None,
+                        dict(ch=[16, 32, 64], mbconv=1, blocks=1, heads=4, ff=128, neck=256)),
+    "mono_bev_waypoint": ("mono_bev_waypoint", "default", MonoBevWaypoint, None, dict(width=16)),
+    "mono_view_encoder": ("mono_view_encoder", "ipc", MonoViewEncoder, None, dict(_T64)),
 }
 
 # Widths for the seconds-long smoke run (same code paths, same contracts).
@@ -514,11 +834,26 @@ TINY = {
     "mvtopo_fusion_early": dict(fusion="early", pool="max", width=16),
     "mvtopo_fusion_none": dict(fusion="none", pool="max", width=16),
     "mvtopo_panorama_encoder": dict(_T16),
+    "lseg_image": dict(_T16, head=8, ups=1),
+    "ovl_waypoint": dict(width=16, heads=2, ff=32, proj=16, state=16),
+    "pointgoal_policy": dict(ch=[4, 4, 2], feat=16, emb=8, state=16),
+    "ovl_velocity": dict(proj=16, emb=8, state=16),
+    "mobilesam_image": dict(ch=[4, 8, 16], heads=2, ff=32),
+    "mono_bev_waypoint": dict(width=4),
+    "mono_view_encoder": dict(_T16),
 }
 
 MVTOPO_FUSIONS = ["mvtopo_fusion", "mvtopo_fusion_late_avg", "mvtopo_fusion_early", "mvtopo_fusion_none"]
 SHARED = ["clip_image", "clip_text", "dinov2", "semantic_encoder", "depth_encoder", "landmark_scorer"]
 TOKENIZER_STEMS = ["clip_text", "text_encoder", "text_encoder_rxr"]  # <stem>.tokenizer.json beside each
+# Stems with a definition and an export check (scripts/check_exports.py exports random-init
+# checkpoints of them) but no training stage: OVL-MAP's four and monoVLN's three modules. They
+# are in no set of SETS and no folder of FOLDERS (so not in models/trained); the exporter reads
+# them from <ckpt>/untrained/<stem>.pt when present and writes them to OUT/untrained/ with
+# vln.size = checkpoint (not trained). mono_view_encoder_plain is the same contract (not here).
+UNTRAINED = ["lseg_image", "ovl_waypoint", "pointgoal_policy", "ovl_velocity", "mobilesam_image", "mono_bev_waypoint",
+             "mono_view_encoder"]
+UNTRAINED_SET = "untrained"  # the checkpoint folder and the exported folder of UNTRAINED
 
 # -------------------------------------------------------------------------------------------
 # Training units ("sets": each trained once, checkpoints in <ckpt>/<set>/<stem>.pt) and the
