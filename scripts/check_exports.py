@@ -8,7 +8,8 @@
      processes with the command lines a user types, into DIR/models/{clip,bert,ddppo,etpnav,vln}
      (vln: the whole model tree of the trained set, scripts/vlntrain, from random-init
      checkpoints in train_models.py's layout: every file once, float16 weights, and the
-     variant folders' symlinks)
+     variant folders' symlinks; and, outside the tree, in DIR/models/vln/untrained, the modules
+     defined but not trained, models.UNTRAINED: OVL-MAP's and monoVLN's)
      (the etpnav set also gets the depth encoder and OpenAI's CLIP from the ETPNav checkpoint,
      so it is a whole ETPNav model set from one file); --record writes
      `<model>.check.safetensors` beside every file: seeded inputs at two sizes of each symbolic

@@ -107,8 +107,8 @@ CLIP_CTX = 77
 # The contracts this script exports to: a copy of vln's contracts, all twenty-one
 # (tests/integration/torch_export.rs checks that the two agree). An input spec with a fourth
 # element "optional" may be absent from a file (an ablation variant that does not use it).
-# OVL-MAP's four and monoVLN's three (last) are declared only: no checkpoint layout is exported
-# to them yet.
+# OVL-MAP's four and monoVLN's three (last) are exported only from vln's own (untrained) module
+# definitions (scripts/vlntrain/models.py UNTRAINED): no published checkpoint layout is read.
 CONTRACTS = {
     "clip_image": ([("rgb", "f32", ["N", 3, 224, 224])], [("image_features", "f32", ["N", 512])]),
     "clip_text": ([("input_ids", "i64", ["N", 77])], [("text_features", "f32", ["N", 512])]),
@@ -167,6 +167,9 @@ CONTRACTS = {
     "mono_view_encoder": ([("feature_map", "f32", ["N", 256, 32, 32]), ("token_mask", "f32", ["N", 64])],
                           [("view_features", "f32", ["N", 512])]),
 }
+# symbols a model fixes itself (Contract::model_sizes: a recurrent state's S, LSeg's output grid
+# H x W): named (dynamic) in the file, but one size per model, so not varied by SIZES
+MODEL_SIZES = ("S", "H", "W")
 # the contracts whose `logits` are -inf exactly at visited and padded nodes (Contract::masks_logits)
 MASKED_LOGITS = ("planner", "fild_planner")
 ONNX_DTYPES = {"f32": onnx.TensorProto.FLOAT, "i64": onnx.TensorProto.INT64}
@@ -441,7 +444,7 @@ def export(module, contract, path, make_inputs, variant="", meta=None, reference
 def symbol_sizes(contract, size):
     """The sizes of the contract's own symbols in one SIZES entry (the planners' N is G)."""
     ins, outs = CONTRACTS[contract]
-    syms = sorted({d for _, _, dims, *_ in ins + outs for d in dims if isinstance(d, str)})
+    syms = sorted({d for _, _, dims, *_ in ins + outs for d in dims if isinstance(d, str)} - set(MODEL_SIZES))
     return {k: size["G" if (k == "N" and contract in MASKED_LOGITS) else k] for k in syms}
 
 
@@ -894,6 +897,77 @@ def fild_planner_inputs(seed):
     return make
 
 
+def state_inputs(g, b, module, names=("h", "c")):
+    return tuple(torch.randn(b, module.state_size, generator=g) * 0.5 for _ in names)
+
+
+def ovl_waypoint_inputs(seed, module):
+    def make(s):
+        b, t, n = s["B"], s["T"], s["G"]
+        g = gen(seed + 100 * b + 10 * t + n)
+        feats = torch.randn(b, n, n, 512, generator=g)
+        mask = (torch.rand(b, n, n, generator=g) < 0.6).to(torch.int64)
+        mask[-1] = 0  # a row with nothing observed yet
+        lens = lengths_for(b, t, g)
+        return (feats, mask, torch.randn(b, t, 768, generator=g), seq_mask(lens, t), torch.randn(b, 512, generator=g),
+                torch.relu(torch.randn(b, 128, 4, 4, generator=g))) + state_inputs(g, b, module)
+    return make
+
+
+def pointgoal_inputs(seed, module):
+    def make(s):
+        b = s["B"]
+        g = gen(seed + b)
+        goal = torch.stack([torch.rand(b, generator=g) * 5.0, (torch.rand(b, generator=g) * 2 - 1) * 3.14159], -1)
+        act = torch.arange(b, dtype=torch.int64) % 5  # 0 (start) and actions
+        return (torch.rand(b, 256, 256, 1, generator=g), goal, act) + state_inputs(g, b, module, ("rnn_state",))
+    return make
+
+
+def ovl_velocity_inputs(seed, module):
+    def make(s):
+        b = s["B"]
+        g = gen(seed + b)
+        goal = torch.stack([torch.rand(b, generator=g) * 3.0, (torch.rand(b, generator=g) * 2 - 1) * 3.14159], -1)
+        return (torch.randn(b, 512, generator=g), torch.relu(torch.randn(b, 128, 4, 4, generator=g)), goal,
+                torch.rand(b, 2, generator=g)) + state_inputs(g, b, module)
+    return make
+
+
+def sam_inputs(seed):
+    def make(s):
+        return (torch.randn(s["N"], 3, 1024, 1024, generator=gen(seed + s["N"])),)
+    return make
+
+
+def bev_inputs(seed):
+    def make(s):
+        g = gen(seed + s["B"])
+        x = torch.relu(torch.randn(s["B"], 256, 192, 192, generator=g))
+        return (x * (torch.rand(s["B"], 1, 192, 192, generator=g) < 0.5),)  # zero where unobserved
+    return make
+
+
+def view_map_inputs(seed):
+    def make(s):
+        n, g = s["N"], gen(seed + s["N"])
+        mask = (torch.rand(n, 64, generator=g) < 0.5).to(torch.float32)
+        mask[-1] = 1.0  # every token masked: the [CLS] token and positions only
+        return torch.randn(n, 256, 32, 32, generator=g), mask
+    return make
+
+
+# the large-input contracts are checked at N / B = 2 (the tracing size) and 1, not 2 and 3: the
+# agreement recordings of 1024 x 1024 images, 256 x 192 x 192 BEV maps and 512 x H x W pixel
+# embeddings stay small
+LARGE = ("lseg_image", "mobilesam_image", "mono_bev_waypoint")
+LARGE_SIZES = [dict(SIZES[0]), {**SIZES[0], "N": 1, "B": 1}]
+
+
+def vln_sizes(stem):
+    return LARGE_SIZES if VM.STEMS[stem][0] in LARGE else SIZES
+
+
 TEXT_SPECIALS = {"bert": ("[CLS]", "[SEP]", "[PAD]"), "xlmr": ("<s>", "</s>", "<pad>")}
 
 
@@ -926,24 +1000,40 @@ def vln_inputs(stem, module, arch, tok_json):
         return fild_planner_inputs(210)
     if contract == "landmark_scorer":
         return landmark_scorer_inputs(220)
+    if contract == "lseg_image":
+        return image_inputs(230)
+    if contract == "ovl_waypoint":
+        return ovl_waypoint_inputs(240, module)
+    if contract == "pointgoal_policy":
+        return pointgoal_inputs(250, module)
+    if contract == "ovl_velocity":
+        return ovl_velocity_inputs(260, module)
+    if contract == "mobilesam_image":
+        return sam_inputs(270)
+    if contract == "mono_bev_waypoint":
+        return bev_inputs(280)
+    if contract == "mono_view_encoder":
+        return view_map_inputs(290)
     raise ExportRefused(f"{stem}: no input maker for contract {contract}")
 
 
 def vln_targets(a, d):
     """The (set, stem) checkpoints to export: --only SET or SET/STEM (default: every file of
-    the tree, models.file_homes())."""
+    the tree, models.file_homes(), and those of models.UNTRAINED whose checkpoints
+    <ckpt>/untrained/<stem>.pt exist: the trained tree never needs them)."""
     homes = VM.file_homes()
+    sets = {**VM.SETS, VM.UNTRAINED_SET: VM.UNTRAINED}
     if not a.only:
-        return list(homes)
+        return list(homes) + [(VM.UNTRAINED_SET, s) for s in VM.UNTRAINED if (d / VM.UNTRAINED_SET / f"{s}.pt").is_file()]
     out = []
     for item in a.only:
         st, _, stem = item.partition("/")
-        if st not in VM.SETS:
-            fail(f"vln: --only {item}: no set `{st}` (sets: {', '.join(VM.SETS)}; SET or SET/STEM)")
-        stems = [stem] if stem else VM.SETS[st]
-        bad = [x for x in stems if x not in VM.SETS[st]]
+        if st not in sets:
+            fail(f"vln: --only {item}: no set `{st}` (sets: {', '.join(sets)}; SET or SET/STEM)")
+        stems = [stem] if stem else sets[st]
+        bad = [x for x in stems if x not in sets[st]]
         if bad:
-            fail(f"vln: --only {item}: set `{st}` has no {', '.join(bad)} (it has {', '.join(VM.SETS[st])})")
+            fail(f"vln: --only {item}: set `{st}` has no {', '.join(bad)} (it has {', '.join(sets[st])})")
         out += [(st, x) for x in stems if (st, x) not in out]
     return out
 
@@ -987,12 +1077,15 @@ def link_tree(out):
     return made
 
 
-def tree_sizes(out):
+def tree_sizes(out, untrained=False):
     """Bytes of every regular file of the tree (symlinks count nothing: the set on disk), the
-    agreement-check recordings (*.check.safetensors) apart."""
+    agreement-check recordings (*.check.safetensors) apart; the untrained folder (not part of
+    the trained tree or its size budget) only with `untrained`, and then only it."""
     files, checks = {}, 0
     for p in sorted(out.rglob("*")):
         if p.is_symlink() or not p.is_file():
+            continue
+        if (p.relative_to(out).parts[0] == VM.UNTRAINED_SET) != untrained:
             continue
         if p.name.endswith(".check.safetensors"):
             checks += p.stat().st_size
@@ -1010,6 +1103,10 @@ def size_summary(out):
     print(f"  {total / 1e6:8.3f} MB  total ({len(files)} files)" +
           (f"; agreement recordings (*.check.safetensors, not part of the set) {checks / 1e6:.1f} MB" if checks else ""),
           flush=True)
+    extra, _ = tree_sizes(out, untrained=True)
+    if extra:
+        print(f"  and {sum(extra.values()) / 1e6:.3f} MB in {VM.UNTRAINED_SET}/ ({len(extra)} files: defined and export-checked "
+              f"modules, not trained, not part of the tree)", flush=True)
     return files, total
 
 
@@ -1019,7 +1116,9 @@ def export_vln(a, out):
     models.FOLDERS (one folder per agent variant; each file exported once, into the first
     folder that has it, and linked from the others), float16 weights, vln.size = trained; the
     synthetic tokenizer.json files (build_models.py's) in OUT/shared and linked beside every
-    text model."""
+    text model. The modules of models.UNTRAINED (defined, never trained here) are read from
+    DIR/untrained/<stem>.pt where those exist (or with --only untrained[/STEM]) and written to
+    OUT/untrained/<stem>.onnx, vln.size = checkpoint, outside the tree's folders and links."""
     if not a.ckpt:
         fail("vln: --ckpt DIR (target/train/ckpt, written by scripts/train_models.py) is required")
     d = Path(a.ckpt)
@@ -1047,7 +1146,9 @@ def export_vln(a, out):
             fail(f"{path}: architecture {arch} does not build {cls.__name__}: {e}")
         T.load_strict(module, ck["state_dict"], str(path), f"vlntrain `{stem}` ({cls.__name__} {json.dumps(arch, sort_keys=True)})")
         module.eval()
-        meta = {"vln.size": "trained", "vln.set": st, "vln.source": str(path), "vln.arch": json.dumps(arch, sort_keys=True),
+        # the untrained set's files come from checkpoints nothing here has trained: not `trained`
+        size = "checkpoint" if st == VM.UNTRAINED_SET else "trained"
+        meta = {"vln.size": size, "vln.set": st, "vln.source": str(path), "vln.arch": json.dumps(arch, sort_keys=True),
                 "vln.trained": json.dumps(ck["meta"], sort_keys=True)}
         tok_json = None
         if tok_kind:
@@ -1058,6 +1159,8 @@ def export_vln(a, out):
             if own.is_file() and json.loads(own.read_text(encoding="utf-8")) != json.loads(json.dumps(tok_json)):
                 fail(f"{own}: the tokenizer the module was trained with differs from build_models.py's {tok_kind} tokenizer")
             meta.update({"vln.tokenizer": tok_kind, "vln.pad_id": info["pad_id"]})
+        if hasattr(module, "state_size"):  # a recurrent model's S (vln starts an episode with zeros)
+            meta["vln.state_size"] = str(module.state_size)
         optional = [n for n in module.input_names if any(s[0] == n and is_optional(s) for s in CONTRACTS[contract][0])]
         if tuple(x[0] for x in contract_inputs(contract, optional)) != tuple(module.input_names):
             fail(f"{stem}: the module's inputs {module.input_names} are not the `{contract}` contract's order")
@@ -1071,11 +1174,12 @@ def export_vln(a, out):
         toks[stem] = tpath
     for st, stem, module, arch, tok_json, meta, optional in jobs:
         contract, variant = VM.STEMS[stem][:2]
-        folder = out / homes[(st, stem)]
+        home = homes.get((st, stem), VM.UNTRAINED_SET)  # the untrained set: its own folder, no links
+        folder = out / home
         folder.mkdir(parents=True, exist_ok=True)
-        res[f"{homes[(st, stem)]}/{stem}"] = export(
+        res[f"{home}/{stem}"] = export(
             module, contract, folder / f"{stem}.onnx", vln_inputs(stem, module, arch, tok_json), variant=variant,
-            meta=meta, record=a.record, optional=optional, fp16=not a.fp32)
+            meta=meta, record=a.record, optional=optional, fp16=not a.fp32, sizes=vln_sizes(stem))
     links = link_tree(out)
     print(f"export_checkpoints: {len(res)} files exported, {len(links)} links made in {out}", flush=True)
     return res, toks

@@ -26,7 +26,9 @@ files' structure, key names and shapes, so the exporter runs on them exactly as 
   DIR/vln/<set>/<stem>.pt         scripts/train_models.py's checkpoints (vlntrain/1) of every file of
                                   vln's own model tree (scripts/vlntrain/models.py SETS, default
                                   widths), random init with BatchNorm statistics and LayerNorm affines
-                                  moved off their defaults, so the export check sees every parameter
+                                  moved off their defaults, so the export check sees every parameter;
+                                  DIR/vln/untrained/<stem>.pt: the same for models.UNTRAINED (OVL-MAP's
+                                  and monoVLN's modules, defined but never trained)
 
 Tokenizers are the synthetic world's (scripts/models_vocab.py) padded to the published vocabulary
 sizes: WordPiece to 30522 with [unused*] entries, CLIP's BPE to 49408 with the start/end tokens
@@ -183,7 +185,10 @@ def write_vln(out, seed):
     """vln's own modules as train_models.py saves them, random init (nothing is trained here)."""
     from vlntrain import models as VM
     d = out / "vln"
-    for i, (st, stem) in enumerate(VM.file_homes()):  # every file of the model tree, each set its own
+    # every file of the model tree, each set its own, and the defined-but-untrained modules
+    # (models.UNTRAINED, in DIR/vln/untrained/: the exporter writes them outside the tree)
+    targets = list(VM.file_homes()) + [(VM.UNTRAINED_SET, s) for s in VM.UNTRAINED]
+    for i, (st, stem) in enumerate(targets):
         arch = VM.arch_for(stem)
         m = seeded(seed + 100 + i, lambda: VM.build(stem, arch))
         g = torch.Generator().manual_seed(seed + 200 + i)

@@ -6,7 +6,9 @@
 //! scripts/export_checkpoints.py and records seeded inputs and PyTorch's outputs beside each
 //! file (for the float16 exports: of the module with its weights rounded to float16); here every
 //! file is loaded with `Model::load` and run with `Model::run`, and each output must be within
-//! 1e-4 of PyTorch.
+//! 1e-4 of PyTorch. The modules with a definition but no training (OVL-MAP's and monoVLN's,
+//! scripts/vlntrain/models.py UNTRAINED) are exported the same way from random-init
+//! checkpoints into models/vln/untrained, outside the trained tree: every contract has an export.
 //!
 //! Needs .venv-torch (`bash scripts/setup.sh --torch`); without it these tests fail. The first
 //! run takes about three minutes on two cores (a rerun with unchanged scripts reuses the files).
@@ -102,10 +104,11 @@ fn max_abs_diff(what: &str, a: &Tensor, b: &Tensor) -> f32 {
     worst
 }
 
-/// Contracts with no PyTorch definition in the exporter yet: OVL-MAP's four and monoVLN's three
-/// have only the stand-ins of build_models.py (no trained or released checkpoint layout to
-/// export from).
-const NOT_EXPORTED_YET: &[&str] = &["lseg_image", "ovl_waypoint", "pointgoal_policy", "ovl_velocity", "mobilesam_image", "mono_bev_waypoint", "mono_view_encoder"];
+/// The folder of the vln export with the modules that are defined and export-checked but not
+/// trained (scripts/vlntrain/models.py UNTRAINED: OVL-MAP's four, monoVLN's three); not part of
+/// the trained tree, so its files say `vln.size = checkpoint`.
+const UNTRAINED: &str = "vln/untrained";
+const UNTRAINED_FILES: &[&str] = &["lseg_image", "ovl_waypoint", "pointgoal_policy", "ovl_velocity", "mobilesam_image", "mono_bev_waypoint", "mono_view_encoder"];
 
 #[test]
 fn exported_checkpoints_match_pytorch_through_vln() {
@@ -114,16 +117,18 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     let modules = rep["modules"].as_array().unwrap();
     let contracts: std::collections::BTreeSet<&str> = modules.iter().map(|m| m["contract"].as_str().unwrap()).collect();
     for c in vln::agents::registry::contracts().into_iter().map(|c| c.name) {
-        if NOT_EXPORTED_YET.contains(&c) {
-            assert!(!contracts.contains(c), "{c} is exported now: drop it from NOT_EXPORTED_YET");
-            continue;
-        }
         assert!(contracts.contains(c), "no export for contract {c}: {contracts:?}");
     }
+    let untrained: std::collections::BTreeSet<String> = modules
+        .iter()
+        .filter(|m| m["set"].as_str().unwrap() == UNTRAINED)
+        .map(|m| Path::new(m["onnx"].as_str().unwrap()).file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(untrained, UNTRAINED_FILES.iter().map(|s| s.to_string()).collect(), "{UNTRAINED}");
     // the trained tree: every model file a pipeline loads (stem = file name), each in a folder
     let vln_files: std::collections::BTreeSet<String> = modules
         .iter()
-        .filter(|m| is_vln(m["set"].as_str().unwrap()))
+        .filter(|m| is_vln(m["set"].as_str().unwrap()) && m["set"].as_str().unwrap() != UNTRAINED)
         .map(|m| Path::new(m["onnx"].as_str().unwrap()).file_stem().unwrap().to_string_lossy().into_owned())
         .collect();
     for f in VLN_FILES {
@@ -136,7 +141,14 @@ fn exported_checkpoints_match_pytorch_through_vln() {
         let model = Model::load_declared(&rt, &onnx, &vln::agents::registry::contracts()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(model.contract.name, m["contract"].as_str().unwrap(), "{}", onnx.display());
         let set = m["set"].as_str().unwrap();
-        assert_eq!(model.meta("vln.size"), Some(if is_vln(set) { "trained" } else { "checkpoint" }), "{}", onnx.display());
+        assert_eq!(model.meta("vln.size"), Some(if is_vln(set) && set != UNTRAINED { "trained" } else { "checkpoint" }), "{}", onnx.display());
+        if model.contract.model_sizes.contains(&"S") {
+            // a recurrent model states its state width; the recorded state inputs have it
+            let s: usize = model.meta("vln.state_size").and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{}: no vln.state_size", onnx.display()));
+            let (st, _) = read_safetensors(Path::new(m["check"].as_str().unwrap()));
+            let state = if model.contract.name == "pointgoal_policy" { "rnn_state" } else { "h" };
+            assert_eq!(st[&format!("case0.in.{state}")].shape[1], s, "{}", onnx.display());
+        }
         if is_vln(set) {
             // float16 weights (a Cast to float32 feeds each), float32 inputs and outputs
             assert!(model.meta("vln.weights").is_some_and(|w| w.starts_with("float16")), "{}: {:?}", onnx.display(), model.meta("vln.weights"));
@@ -179,8 +191,13 @@ fn exported_checkpoints_match_pytorch_through_vln() {
     }
     assert!(failures.is_empty(), "outputs further than {TOL} from PyTorch: {failures:?}");
 
-    // and `vln models check` accepts every exported set (every folder of the vln tree) as it stands
-    let sets = ["clip", "bert", "ddppo", "etpnav"].map(String::from).into_iter().chain(std::iter::once("shared").chain(VLN_FOLDERS.iter().map(|(f, _, _)| *f)).map(|f| format!("vln/{f}")));
+    // and `vln models check` accepts every exported set (every folder of the vln tree, and the
+    // untrained modules: the recurrent ones run at their vln.state_size) as it stands
+    let sets = ["clip", "bert", "ddppo", "etpnav"]
+        .map(String::from)
+        .into_iter()
+        .chain(std::iter::once("shared").chain(VLN_FOLDERS.iter().map(|(f, _, _)| *f)).map(|f| format!("vln/{f}")))
+        .chain(std::iter::once(UNTRAINED.to_string()));
     for set in sets {
         let dir = check_out().join("models").join(set);
         let reports = check_dir(&dir, &RuntimeOptions::with_threads(2, 1), &vln::agents::registry::contracts()).unwrap();
