@@ -110,7 +110,7 @@ pub struct ExportReport {
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
     #[error("{}: not a run folder (its run.json cannot be read)", dir.display())]
-    NotARun { dir: PathBuf, #[source] source: ResultsError },
+    NotARun { dir: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: the run's episode records cannot be read", path.display())]
     Records { path: PathBuf, #[source] source: ResultsError },
     #[error("{}: no finished episode to export", path.display())]
@@ -381,7 +381,7 @@ fn heading_bucket_deg(config: &serde_json::Value) -> f64 {
 
 /// Export the run in `dir` to `out` (default `dir/foxglove.mcap`).
 pub fn export_run(dir: &Path, out: Option<&Path>, options: ExportOptions) -> Result<ExportReport, ExportError> {
-    let manifest = io::load_manifest(dir).map_err(|source| ExportError::NotARun { dir: dir.to_path_buf(), source })?;
+    let manifest = io::load_manifest(dir).map_err(|source| ExportError::NotARun { dir: dir.to_path_buf(), source: Box::new(source) })?;
     let run_json = dir.join(results::MANIFEST_FILE);
     let records_path = dir.join(results::EPISODES_FILE);
     let mut recs = io::read_records_checked(&records_path, Some(&manifest.config_hash)).map_err(|source| ExportError::Records { path: records_path.clone(), source })?;

@@ -49,7 +49,7 @@ impl VlnceFormat {
 #[derive(Debug, thiserror::Error)]
 pub enum VlnceExportError {
     #[error("{}: not a run folder (its run.json cannot be read)", dir.display())]
-    NotARun { dir: PathBuf, #[source] source: ResultsError },
+    NotARun { dir: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: the run's episode records cannot be read", path.display())]
     Records { path: PathBuf, #[source] source: ResultsError },
     #[error("{}: no finished episode to export{}", path.display(), only.as_ref().map(|s| format!(" in split {s} (the run has {})", splits)).unwrap_or_default())]
@@ -120,7 +120,7 @@ fn pretty(value: &impl Serialize, indent: &[u8]) -> Vec<u8> {
 /// Write the run's finished episodes in `format`, one file per split under `out` (default
 /// `RUN/vlnce/`); `only` ("dataset/split") keeps one split.
 pub fn export_vlnce(dir: &Path, format: VlnceFormat, out: Option<&Path>, only: Option<&str>) -> Result<VlnceExport, VlnceExportError> {
-    let manifest = io::load_manifest(dir).map_err(|source| VlnceExportError::NotARun { dir: dir.to_path_buf(), source })?;
+    let manifest = io::load_manifest(dir).map_err(|source| VlnceExportError::NotARun { dir: dir.to_path_buf(), source: Box::new(source) })?;
     let records_path = dir.join(results::EPISODES_FILE);
     let mut recs = io::read_records_checked(&records_path, Some(&manifest.config_hash)).map_err(|source| VlnceExportError::Records { path: records_path.clone(), source })?;
     recs.sort_by_key(|r| r.key());

@@ -13,7 +13,7 @@ pub enum FolderError {
     #[error("{}: the run folder is in use by another vln process ({holder}); wait for it to finish, or run elsewhere", dir.display())]
     Locked { dir: PathBuf, holder: String },
     #[error("{}: cannot resume: {MANIFEST_FILE} is missing or unreadable (not a run folder of this vln version?)", dir.display())]
-    NotARun { dir: PathBuf, #[source] source: ResultsError },
+    NotARun { dir: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: cannot resume with a different run; these differ:\n  {}\nstart a new run instead (leave out --resume)", dir.display(), differences.join("\n  "))]
     Mismatch { dir: PathBuf, differences: Vec<String> },
     #[error("{}: no free run folder name (tried {tried} suffixes)", base.display())]
@@ -86,7 +86,7 @@ impl RunFolder {
             return Err(io(dir)(std::io::Error::new(std::io::ErrorKind::NotFound, "no such run folder")));
         }
         let lock = lock(dir)?;
-        let old = results::io::load_manifest(dir).map_err(|source| FolderError::NotARun { dir: dir.to_path_buf(), source })?;
+        let old = results::io::load_manifest(dir).map_err(|source| FolderError::NotARun { dir: dir.to_path_buf(), source: Box::new(source) })?;
         let shard_name = |s: Option<crate::results::Shard>| s.map_or("the whole run".to_string(), |s| format!("shard {s}"));
         if old.config_hash != manifest.config_hash || old.identity != manifest.identity || old.shard != manifest.shard {
             let mut differences = old.identity.differences(&manifest.identity);

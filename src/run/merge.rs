@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum MergeError {
     #[error("{}: not a run folder: {source}", dir.display())]
-    NotARun { dir: PathBuf, #[source] source: ResultsError },
+    NotARun { dir: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: the shard has not finished (no {SUMMARY_FILE}); continue it with `vln eval --config {} --shard {shard} --resume {}`", dir.display(), dir.join("config.toml").display(), dir.display())]
     Unfinished { dir: PathBuf, shard: String },
     #[error("{} and {} are not shards of one run; these differ:\n  {}", first.display(), other.display(), differences.join("\n  "))]
@@ -66,7 +66,7 @@ struct ShardRun {
 }
 
 fn read_shard(dir: &Path) -> Result<ShardRun, MergeError> {
-    let manifest = results::io::load_manifest(dir).map_err(|source| MergeError::NotARun { dir: dir.to_path_buf(), source })?;
+    let manifest = results::io::load_manifest(dir).map_err(|source| MergeError::NotARun { dir: dir.to_path_buf(), source: Box::new(source) })?;
     let shard = manifest.shard.unwrap_or(Shard::WHOLE);
     let summary_path = dir.join(SUMMARY_FILE);
     if !summary_path.exists() {
