@@ -18,9 +18,9 @@ use crate::nav::geodesic::DistanceField;
 use crate::results::{self, EpisodeKey, EpisodeRecord, FormatVersion, InputFile, ResultsError, RunIdentity, RunManifest, RunSummary, Shard, EPISODES_FILE, SUMMARY_FILE};
 use crate::synth::exact::SynthPoseRenderer;
 use crate::synth::plan::derive_seed;
-use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -327,24 +327,49 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     let results_path = dir.join(EPISODES_FILE);
     let done: std::collections::BTreeSet<EpisodeKey> =
         if results_path.exists() { results::io::read_records_checked(&results_path, Some(&hash))?.iter().map(EpisodeRecord::key).collect() } else { Default::default() };
-    let todo: Vec<&Job> = plan.jobs.iter().filter(|j| !done.contains(&j.key())).collect();
+    let mut todo: Vec<&Job> = plan.jobs.iter().filter(|j| !done.contains(&j.key())).collect();
+    // Longest first (LPT): a long episode taken last keeps one worker busy while the others
+    // idle. The expert path's dense length stands in for an episode's cost; records are put
+    // back in config order below, so the order of work changes no result.
+    todo.sort_by(|a, b| b.episode.locations.len().cmp(&a.episode.locations.len()).then(a.order.cmp(&b.order)));
 
     let writer = Mutex::new(results::RecordWriter::open(&results_path)?);
     reporter.start(&cfg.name, plan.jobs.len(), plan.jobs.len() - todo.len());
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(cfg.episodes_in_flight()).build()?;
+    let workers = cfg.episodes_in_flight().max(1);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(workers).build()?;
     let batcher = ctx.encoder_batcher.clone();
-    let result: Result<(), EvalError> = pool.install(|| {
-        todo.par_iter().try_for_each(|job| {
-            let _in_flight = batcher.as_deref().map(|b| b.episode());
-            let capture = &plan.captures[&(job.dataset.to_string(), job.episode.scene_id.clone())];
-            let wrap = |source: EvalError| EvalError::Episode { key: format!("{}/{}/{} ({})", job.dataset, job.split, job.episode.episode_id, job.file.display()), dir: dir.clone(), source: Box::new(source) };
-            let exact = plan.exact.get(&(job.dataset.to_string(), job.episode.scene_id.clone())).map(|r| r as &dyn PoseRenderer);
-            let rec = run_episode(&cfg, &hash, factory.as_ref(), capture, exact, job).map_err(wrap)?;
-            writer.lock().unwrap_or_else(|e| e.into_inner()).append(&rec).map_err(|e| wrap(e.into()))?;
-            reporter.episode(&rec);
-            Ok(())
-        })
+    // Each worker takes the next job of the shared list, so the longest start first; the
+    // first error stops new episodes from starting (those running finish) and is returned.
+    let next = AtomicUsize::new(0);
+    let failed: Mutex<Option<EvalError>> = Mutex::new(None);
+    let stop = AtomicBool::new(false);
+    pool.scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|_| {
+                while !stop.load(Ordering::Relaxed) {
+                    let Some(job) = todo.get(next.fetch_add(1, Ordering::Relaxed)) else { break };
+                    let one = || -> Result<(), EvalError> {
+                        let _in_flight = batcher.as_deref().map(|b| b.episode());
+                        let capture = &plan.captures[&(job.dataset.to_string(), job.episode.scene_id.clone())];
+                        let wrap = |source: EvalError| EvalError::Episode { key: format!("{}/{}/{} ({})", job.dataset, job.split, job.episode.episode_id, job.file.display()), dir: dir.clone(), source: Box::new(source) };
+                        let exact = plan.exact.get(&(job.dataset.to_string(), job.episode.scene_id.clone())).map(|r| r as &dyn PoseRenderer);
+                        let rec = run_episode(&cfg, &hash, factory.as_ref(), capture, exact, job).map_err(wrap)?;
+                        writer.lock().unwrap_or_else(|e| e.into_inner()).append(&rec).map_err(|e| wrap(e.into()))?;
+                        reporter.episode(&rec);
+                        Ok(())
+                    };
+                    if let Err(e) = one() {
+                        stop.store(true, Ordering::Relaxed);
+                        failed.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(e);
+                    }
+                }
+            });
+        }
     });
+    let result = match failed.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    };
     reporter.finish();
     result?;
 
