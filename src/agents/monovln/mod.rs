@@ -382,7 +382,7 @@ impl Episode<'_> {
         let x = preprocess::rgb_to_chw(&view.rgb.rgb, view.rgb.width as usize, view.rgb.height as usize, contracts::MOBILESAM_INPUT, preprocess::IMAGENET_MEAN, preprocess::IMAGENET_STD).map_err(model_err)?;
         let x = Tensor::f32(vec![1, 3, contracts::MOBILESAM_INPUT, contracts::MOBILESAM_INPUT], x).map_err(model_err)?;
         let out = sam.run_one(&[("rgb", &x)], "image_embeddings").map_err(model_err)?;
-        let data = out.as_f32().ok_or_else(|| AgentError::Failed("monovln: mobilesam_image must give float32".into()))?.to_vec();
+        let data = out.into_f32().ok_or_else(|| AgentError::Failed("monovln: mobilesam_image must give float32".into()))?;
         self.p.timings.add(Stage::Backbone, t0.elapsed());
         Ok((view, data))
     }
@@ -484,9 +484,11 @@ impl Episode<'_> {
     /// Node and ghost features from the 12 views: rendered from the field, or with
     /// `views = "real"` the panoramic camera's own.
     fn encode(&mut self, env: &mut ReplayEnv, wps: &[Waypoint]) -> Result<(Vec<f32>, Vec<Vec<f32>>), AgentError> {
-        let Some(vm) = &self.p.views else { return Ok((Vec::new(), vec![Vec::new(); wps.len()])) };
+        // the run's parts outlive this episode: borrowing them leaves `self` free for the masks' stream
+        let p = self.p;
+        let Some(vm) = &p.views else { return Ok((Vec::new(), vec![Vec::new(); wps.len()])) };
         let t0 = Instant::now();
-        let (maps, masks, d) = match self.p.view_source {
+        let (maps, masks, d) = match p.view_source {
             ViewSource::Rendered => {
                 let field = self.field.as_ref().ok_or_else(|| AgentError::Failed("monovln: the planner needs the field".into()))?;
                 let pose = env.pose();
@@ -504,14 +506,13 @@ impl Episode<'_> {
                 let real = self.real_views(env)?;
                 // MobileSAM's 64 x 64 grid averaged 2 x 2 onto the rendered maps' 32 x 32
                 let maps: Vec<Vec<f32>> = real.views.iter().map(|(f, ..)| pool_2x2(f, contracts::FEATURE_DIM, contracts::MOBILESAM_GRID)).collect();
-                let depth_views: Vec<(Vec<f32>, usize, usize)> = real.views.iter().map(|(_, d, w, h)| (d.clone(), *w, *h)).collect();
+                let depth_views: Vec<(&[f32], usize, usize)> = real.views.iter().map(|(_, d, w, h)| (&d[..], *w, *h)).collect();
+                let d = preprocess::depth_batch(&depth_views).map_err(model_err)?;
                 let seen = vec![vec![false; contracts::VIEW_SIDE * contracts::VIEW_SIDE]; maps.len()];
                 let (maps, masks) = self.encoder_inputs(maps.iter().map(|m| &m[..]), &seen, vm.ipc)?;
-                let refs: Vec<(&[f32], usize, usize)> = depth_views.iter().map(|(d, w, h)| (&d[..], *w, *h)).collect();
-                (maps, masks, preprocess::depth_batch(&refs).map_err(model_err)?)
+                (maps, masks, d)
             }
         };
-        let vm = self.p.views.as_ref().ok_or_else(|| AgentError::Failed("monovln: no view models".into()))?;
         let feats = vm.encoder.run_one(&[("feature_map", &maps), ("token_mask", &masks)], "view_features").map_err(model_err)?;
         let rgb: Vec<Vec<f32>> = feats.as_f32().unwrap_or(&[]).chunks(512).map(<[f32]>::to_vec).collect();
         let dfeat = vm.depth.run_one(&[("depth", &d)], "depth_features").map_err(model_err)?;
