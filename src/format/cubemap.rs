@@ -189,17 +189,21 @@ struct TableKey {
     cube: u32,
 }
 
-/// Tables kept at most (each is 4 bytes a pixel: 200 KB for a 224 x 224 view); past this the
-/// cache starts again, which only costs rebuilding.
-const MAX_TABLES: usize = 1024;
+/// Bytes of tables kept at most (4 bytes a pixel: 196 KiB for a 224 x 224 view, 256 KiB for a
+/// 256 x 256 one); past this the cache starts again, which only costs rebuilding. An episode
+/// reads about 24 headings at two view sizes (12 MB), so 64 MiB holds every table of the
+/// episodes in flight; a count of 1,024 tables held up to 230 MB in a long run whose start
+/// headings never repeat, about a tenth of its peak RSS.
+const TABLE_BYTES: usize = 64 << 20;
 
 fn texel_table(heading: f64, hfov: f64, width: u32, height: u32, size: u32) -> std::sync::Arc<TexelTable> {
     use std::collections::HashMap;
     use std::sync::{Arc, Mutex, OnceLock};
-    static TABLES: OnceLock<Mutex<HashMap<TableKey, Arc<TexelTable>>>> = OnceLock::new();
+    // the tables and the bytes they hold
+    static TABLES: OnceLock<Mutex<(HashMap<TableKey, Arc<TexelTable>>, usize)>> = OnceLock::new();
     let key = TableKey { heading: heading.to_bits(), hfov: hfov.to_bits(), width, height, cube: size };
     let tables = TABLES.get_or_init(Default::default);
-    if let Some(t) = tables.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+    if let Some(t) = tables.lock().unwrap_or_else(|e| e.into_inner()).0.get(&key) {
         return t.clone();
     }
     // pixel_ray's arithmetic, hoisted: the focal length and the rotation are per view.
@@ -218,11 +222,16 @@ fn texel_table(heading: f64, hfov: f64, width: u32, height: u32, size: u32) -> s
         }
     }
     let table = Arc::new(TexelTable { texels });
-    let mut map = tables.lock().unwrap_or_else(|e| e.into_inner());
-    if map.len() >= MAX_TABLES {
+    let mut guard = tables.lock().unwrap_or_else(|e| e.into_inner());
+    let (map, held) = &mut *guard;
+    let bytes = 4 * table.texels.len();
+    if *held + bytes > TABLE_BYTES {
         map.clear();
+        *held = 0;
     }
-    map.insert(key, table.clone());
+    if map.insert(key, table.clone()).is_none() {
+        *held += bytes;
+    }
     table
 }
 
@@ -293,7 +302,8 @@ fn norm_tables(width: u32, height: u32, f: f64, size: u32) -> (std::sync::Arc<Ve
     static NORMS: OnceLock<Mutex<Norms>> = OnceLock::new();
     let key = (width, height, f.to_bits(), size);
     let mut map = NORMS.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
-    if map.len() >= MAX_TABLES {
+    // one entry per view size and cube size: a run has a handful
+    if map.len() >= 64 {
         map.clear();
     }
     map.entry(key).or_insert_with(|| (Arc::new(ray_norms(width, height, f)), Arc::new(texel_norms(size)))).clone()
