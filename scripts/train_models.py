@@ -272,6 +272,8 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, nargs="+", help="planner: train on these DAgger rounds only (default all)")
     ap.add_argument("--warm-start", action="store_true", help="planner: start every set from its chosen checkpoint")
     ap.add_argument("--sets", nargs="+", choices=list(M.PLANNER_SETS), help="planner: only these sets")
+    ap.add_argument("--tag", default="", help="one stage: appended to its log, plot, times and checkpoint-stage "
+                                               "names, as `all` names its DAgger rounds (.round0, .round1)")
     ap.add_argument("--step-sample", type=int, default=None, metavar="N",
                     help="all: record the planner steps of N episodes of each synthetic training file, spread "
                          "evenly over its scenes (default: every episode)")
@@ -336,7 +338,7 @@ def main(argv=None):
         if a.stage == "export":
             summary.append(("export", export(a, None), ""))
         elif a.stage != "all":
-            train(a.stage)
+            train(a.stage, tag=a.tag)
         else:
             live = not a.smoke  # the smoke run has its fake shards and runs no vln command
             if live:

@@ -36,7 +36,10 @@ BUDGETS = {
 SMOKE_BUDGETS = {k: 3 for k in BUDGETS} | {"landmark_panoramas": 4}
 BATCH = {"views": 48, "landmark": 64, "waypoints": 64, "steps": 48}
 SMOKE_BATCH = {"views": 8, "landmark": 8, "waypoints": 8, "steps": 12}
-LR = {"cnn": 1e-3, "transformer": 3e-4, "planner": 2e-4}
+# The planner sets' peak rate: 1e-3 reached val_seen teacher-forced accuracy 0.606 in 400 steps
+# where 2e-4 reached 0.587 (the ETPNav set on the bundled train / val_seen round-0 shards only;
+# chosen on val_seen, never val_unseen).
+LR = {"cnn": 1e-3, "transformer": 3e-4, "planner": 1e-3}
 
 
 @dataclass
