@@ -14,12 +14,12 @@ of vln's single-floor captures).
 """
 from __future__ import annotations
 
-import struct
+import io
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from check_format import LATTICE_DT, LATTICE_T0, read_all  # noqa: E402
@@ -128,41 +128,8 @@ def _free(cells, x0, z0, res, x, z):
 
 
 def png_rgb8(data, size):
-    """An rgb8 PNG of size x size as (size, size, 3) uint8. check_format.py's png_decode undoes
-    the row filters byte by byte in Python, too slow for 256 px faces; here None, Sub and Up rows
-    are undone with numpy and only Average and Paeth rows (few in vln's PNGs) byte by byte."""
-    pos, idat = 8, []
-    while pos < len(data):
-        (length,) = struct.unpack(">I", data[pos:pos + 4])
-        if data[pos + 4:pos + 8] == b"IDAT":
-            idat.append(data[pos + 8:pos + 8 + length])
-        pos += 12 + length
-    stride = size * 3
-    raw = np.frombuffer(zlib.decompress(b"".join(idat)), dtype=np.uint8).reshape(size, stride + 1)
-    out = np.zeros((size, stride), dtype=np.uint8)
-    prev = np.zeros(stride, dtype=np.uint8)
-    for r in range(size):
-        f, line = raw[r, 0], raw[r, 1:]
-        if f == 0:
-            cur = line.copy()
-        elif f == 1:
-            cur = np.cumsum(line.reshape(-1, 3), axis=0, dtype=np.uint8).ravel()
-        elif f == 2:
-            cur = line + prev
-        elif f in (3, 4):
-            cur, p = bytearray(line.tobytes()), prev.tobytes()
-            for i in range(stride):
-                a, b, c = (cur[i - 3] if i >= 3 else 0), p[i], (p[i - 3] if i >= 3 else 0)
-                if f == 3:
-                    pred = (a + b) // 2
-                else:
-                    q = a + b - c
-                    pa, pb, pc = abs(q - a), abs(q - b), abs(q - c)
-                    pred = a if pa <= pb and pa <= pc else (b if pb <= pc else c)
-                cur[i] = (cur[i] + pred) & 255
-            cur = np.frombuffer(bytes(cur), dtype=np.uint8)
-        else:
-            raise ValueError(f"PNG row filter {f}")
-        out[r] = cur
-        prev = out[r]
-    return out.reshape(size, size, 3)
+    """An rgb8 PNG of size x size as (size, size, 3) uint8 (Pillow decodes it)."""
+    img = Image.open(io.BytesIO(data), formats=["PNG"])
+    if img.mode != "RGB" or img.size != (size, size):
+        raise ValueError(f"a face PNG is {img.mode} {img.size[0]}x{img.size[1]}, expected RGB {size}x{size}")
+    return np.asarray(img, dtype=np.uint8).reshape(size, size, 3)

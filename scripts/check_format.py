@@ -1,21 +1,21 @@
 #!/usr/bin/env python3
-"""Independent reader of vln's MCAP files, using only the PyPI packages `mcap` and
-`mcap-protobuf-support` (and the standard library): no project code. Reads every channel of
+"""Independent reader of vln's MCAP files, using only the PyPI packages `mcap`,
+`mcap-protobuf-support` and Pillow (and the standard library): no project code. Reads every channel of
 every file given (or found under a directory), decodes the images, and checks each field
 docs/format.md promises. Exits non-zero with a message naming the file on the first problem.
 
     python scripts/check_format.py episodes/            # every .mcap below it
-    python scripts/check_format.py --full-decode 1.0 episodes/scenes/synth_s00.r2r-ce.mcap
+    python scripts/check_format.py --full-decode 0.1 episodes/scenes/synth_s00.r2r-ce.mcap   # a tenth decoded
 """
 import argparse
+import io
 import json
 import math
-import struct
 import sys
-import zlib
 from pathlib import Path
 
 from mcap.reader import make_reader
+from PIL import Image
 from mcap_protobuf.decoder import DecoderFactory
 
 FACES = ["front", "left", "back", "right", "up", "down"]
@@ -38,49 +38,15 @@ def need(cond, where, what):
 
 
 def png_decode(data, where, full):
-    """Decode an 8-bit RGB PNG with zlib; with `full`, undo the row filters too."""
-    need(data[:8] == b"\x89PNG\r\n\x1a\n", where, "not a PNG")
-    pos, idat, width = 8, b"", None
-    while pos < len(data):
-        (length,) = struct.unpack(">I", data[pos:pos + 4])
-        kind = data[pos + 4:pos + 8]
-        body = data[pos + 8:pos + 8 + length]
-        if kind == b"IHDR":
-            width, height, depth, colour = struct.unpack(">IIBB", body[:10])
-            need(depth == 8 and colour == 2, where, f"PNG is not rgb8 (depth {depth}, colour type {colour})")
-        elif kind == b"IDAT":
-            idat += body
-        pos += 12 + length
-    raw = zlib.decompress(idat)
-    stride = width * 3
-    need(len(raw) == height * (stride + 1), where, "PNG data size does not match its header")
-    if not full:
-        return width, height, None
-    out = bytearray(height * stride)
-    prev = bytearray(stride)
-    for r in range(height):
-        f = raw[r * (stride + 1)]
-        line = bytearray(raw[r * (stride + 1) + 1:(r + 1) * (stride + 1)])
-        for i in range(stride):
-            a = line[i - 3] if i >= 3 else 0
-            b = prev[i]
-            c = prev[i - 3] if i >= 3 else 0
-            if f == 1:
-                line[i] = (line[i] + a) & 255
-            elif f == 2:
-                line[i] = (line[i] + b) & 255
-            elif f == 3:
-                line[i] = (line[i] + (a + b) // 2) & 255
-            elif f == 4:
-                p = a + b - c
-                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
-                pred = a if pa <= pb and pa <= pc else (b if pb <= pc else c)
-                line[i] = (line[i] + pred) & 255
-            else:
-                need(f == 0, where, f"bad PNG filter {f}")
-        out[r * stride:(r + 1) * stride] = line
-        prev = line
-    return width, height, bytes(out)
+    """An 8-bit RGB PNG's size (Pillow reads the header); with `full`, its pixels too."""
+    need(data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR", where, "not a PNG")
+    # bit depth and colour type from IHDR: Pillow opens a 16-bit RGB PNG as 8-bit "RGB" too
+    need(data[24] == 8 and data[25] == 2, where, f"PNG is not rgb8 (depth {data[24]}, colour type {data[25]})")
+    try:
+        img = Image.open(io.BytesIO(data), formats=["PNG"])
+        return img.width, img.height, (img.tobytes() if full else None)
+    except (OSError, SyntaxError, ValueError) as e:  # what Pillow raises for a damaged PNG
+        raise FormatProblem(f"{where}: PNG does not decode: {e}") from e
 
 
 def read_all(path):
@@ -228,7 +194,7 @@ def check_episodes(path, header, topics):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("paths", nargs="+", type=Path)
-    ap.add_argument("--full-decode", type=float, default=0.02, help="fraction of PNG images to unfilter completely (all are decompressed)")
+    ap.add_argument("--full-decode", type=float, default=1.0, help="fraction of PNG images to decode completely (Pillow: every one by default; the others only have their header read)")
     args = ap.parse_args()
     files = []
     for p in args.paths:
