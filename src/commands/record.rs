@@ -70,24 +70,7 @@ pub fn record(args: RecordArgs) -> anyhow::Result<ExitStatus> {
 /// `--reference`: the written capture against another of the same scene, every common node.
 fn compare_with(reference: &Path, written: &Path) -> anyhow::Result<()> {
     let a = compare::compare(&SceneCapture::open(reference)?, &SceneCapture::open(written)?, 2, 0)?;
-    outln!(
-        "record: against {}: navmap IoU {:.4} ({} vs {} cells, {} differ); lattice {} vs {} nodes, {} common, {} compared: RGB within 2/255 {:.4}, largest RGB difference {}, depth error median {:.4} m, p99 {:.4} m, max {:.4} m, depth in one only {:.5}",
-        reference.display(),
-        a.navmap_iou,
-        a.navigable_cells[0],
-        a.navigable_cells[1],
-        a.navmap_disagree,
-        a.lattice_nodes[0],
-        a.lattice_nodes[1],
-        a.common_nodes,
-        a.compared_nodes,
-        a.rgb_within,
-        a.rgb_max_diff,
-        a.depth_median_m,
-        a.depth_p99_m,
-        a.depth_max_m,
-        a.depth_missing
-    );
+    outln!("record: against {}: {a}", reference.display());
     Ok(())
 }
 
@@ -137,7 +120,7 @@ pub fn bench(plan: &Path, scene: &str, reference: Option<&Path>, out: &Path, nod
         let r = vln::record::record(&mesh, &capture, &o)?;
         let a = compare::compare(&ref_capture, &SceneCapture::open(&capture)?, 2, nodes)?;
         outln!(
-            "bench record: {} ({} triangles, {} threads): {} nodes in {:.1} s = {:.2} nodes/s (load {:.2} s, navigability {:.2} s); navmap IoU {:.4} ({} vs {} cells, {} differ, {} of them beside agreeing ones); lattice {} vs {} nodes, {} common, {} compared: RGB within 2/255 {:.4}, depth error median {:.4} m, p99 {:.4} m, depth in one only {:.5}",
+            "bench record: {} ({} triangles, {} threads): {} nodes in {:.1} s = {:.2} nodes/s (load {:.2} s, navigability {:.2} s); {a}",
             mesh.display(),
             r.triangles,
             threads,
@@ -145,20 +128,7 @@ pub fn bench(plan: &Path, scene: &str, reference: Option<&Path>, out: &Path, nod
             r.render_s,
             r.nodes_per_s,
             r.load_s,
-            r.navigability_s,
-            a.navmap_iou,
-            a.navigable_cells[0],
-            a.navigable_cells[1],
-            a.navmap_disagree,
-            a.navmap_disagree_at_edge,
-            a.lattice_nodes[0],
-            a.lattice_nodes[1],
-            a.common_nodes,
-            a.compared_nodes,
-            a.rgb_within,
-            a.depth_median_m,
-            a.depth_p99_m,
-            a.depth_missing
+            r.navigability_s
         );
         rows.push(BenchRow { subdivide: k, mesh, capture, record: r, agreement: a });
     }

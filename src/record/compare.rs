@@ -35,6 +35,33 @@ pub struct Agreement {
     pub depth_missing: f64,
 }
 
+/// One line for both `vln record --reference` and `vln bench record`, so the two report the
+/// same fields in the same words.
+impl std::fmt::Display for Agreement {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "navmap IoU {:.4} ({} vs {} cells, {} differ, {} of them beside agreeing ones); lattice {} vs {} nodes, {} common, {} compared: RGB within {}/255 {:.4}, largest RGB difference {}, depth error median {:.4} m, p99 {:.4} m, max {:.4} m, depth in one only {:.5}",
+            self.navmap_iou,
+            self.navigable_cells[0],
+            self.navigable_cells[1],
+            self.navmap_disagree,
+            self.navmap_disagree_at_edge,
+            self.lattice_nodes[0],
+            self.lattice_nodes[1],
+            self.common_nodes,
+            self.compared_nodes,
+            self.rgb_tolerance,
+            self.rgb_within,
+            self.rgb_max_diff,
+            self.depth_median_m,
+            self.depth_p99_m,
+            self.depth_max_m,
+            self.depth_missing
+        )
+    }
+}
+
 /// Cells (of `a`'s grid) where the maps disagree, and how many of them have a neighbour on
 /// which they agree.
 fn disagreement(a: &NavMap, b: &NavMap) -> (usize, usize) {
