@@ -39,7 +39,7 @@ def need(cond, where, what):
 
 def png_decode(data, where, full):
     """An 8-bit RGB PNG's size (Pillow reads the header); with `full`, its pixels too."""
-    need(data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR", where, "not a PNG")
+    need(len(data) >= 33 and data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR", where, "not a PNG")
     # bit depth and colour type from IHDR: Pillow opens a 16-bit RGB PNG as 8-bit "RGB" too
     need(data[24] == 8 and data[25] == 2, where, f"PNG is not rgb8 (depth {data[24]}, colour type {data[25]})")
     try:
