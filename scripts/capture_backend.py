@@ -14,15 +14,13 @@ of vln's single-floor captures).
 """
 from __future__ import annotations
 
-import io
 import sys
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from check_format import LATTICE_DT, LATTICE_T0, read_all  # noqa: E402
+from check_format import LATTICE_DT, LATTICE_T0, png_decode, read_all  # noqa: E402
 from habitat_backend import FACES  # noqa: E402
 from record_habitat import components  # noqa: E402
 
@@ -105,7 +103,7 @@ class CaptureBackend:
         rgb = np.zeros((6, s, s, 3), dtype=np.uint8)
         depth = np.zeros((6, s, s), dtype=np.float32)
         for i, face in enumerate(FACES):
-            rgb[i] = png_rgb8(self.images[f"/lattice/rgb/{face}"][t].data, s)
+            rgb[i] = png_rgb8(self.images[f"/lattice/rgb/{face}"][t].data, s, f"{self.path}: /lattice/rgb/{face} at {t}")
             mm = np.frombuffer(self.images[f"/lattice/depth/{face}"][t].data, dtype="<u2").reshape(s, s)
             depth[i] = (mm.astype(np.float64) / 1000.0).astype(np.float32)  # 0 stays 0: no surface
         self.views += 1
@@ -127,9 +125,9 @@ def _free(cells, x0, z0, res, x, z):
     return out
 
 
-def png_rgb8(data, size):
-    """An rgb8 PNG of size x size as (size, size, 3) uint8 (Pillow decodes it)."""
-    img = Image.open(io.BytesIO(data), formats=["PNG"])
-    if img.mode != "RGB" or img.size != (size, size):
-        raise ValueError(f"a face PNG is {img.mode} {img.size[0]}x{img.size[1]}, expected RGB {size}x{size}")
-    return np.asarray(img, dtype=np.uint8).reshape(size, size, 3)
+def png_rgb8(data, size, where):
+    """An rgb8 PNG of size x size as (size, size, 3) uint8, decoded as the reader decodes it."""
+    w, h, pixels = png_decode(data, where, True)
+    if (w, h) != (size, size):
+        raise ValueError(f"{where}: {w}x{h}, expected {size}x{size}")
+    return np.frombuffer(pixels, dtype=np.uint8).reshape(size, size, 3)
