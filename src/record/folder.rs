@@ -63,88 +63,73 @@ pub struct FolderReport {
     pub graph_from_maps: bool,
 }
 
-#[derive(Debug, PartialEq)]
+#[derive(Debug, PartialEq, Clone, Copy)]
 enum Dtype {
     U8,
     F32,
 }
 
-/// A `.npy` file's header: dtype, shape and where the data starts. C order only.
-struct Npy {
-    dtype: Dtype,
-    shape: Vec<usize>,
-    data_at: usize,
+impl Dtype {
+    fn bytes(self) -> usize {
+        match self {
+            Dtype::U8 => 1,
+            Dtype::F32 => 4,
+        }
+    }
 }
 
 fn bad(path: &Path, reason: impl Into<String>) -> RecordError {
     RecordError::Recording { path: path.to_path_buf(), reason: reason.into() }
 }
 
-/// The value text after `'key':` in a numpy header dict, up to the next top-level comma.
-fn header_field<'a>(h: &'a str, key: &str) -> Option<&'a str> {
-    let at = h.find(&format!("'{key}'"))? + key.len() + 2;
-    let rest = h[at..].trim_start().strip_prefix(':')?.trim_start();
-    let end = if rest.starts_with('(') { rest.find(')')? + 1 } else { rest.find([',', '}']).unwrap_or(rest.len()) };
-    Some(rest[..end].trim())
-}
-
-fn parse_npy(path: &Path, bytes: &[u8]) -> Result<Npy, RecordError> {
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(bad(path, "not a .npy file (no \\x93NUMPY magic)"));
-    }
-    let (len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
-        v => return Err(bad(path, format!(".npy format version {v} (1, 2 or 3 expected)"))),
-    };
-    let header = bytes.get(start..start + len).and_then(|h| std::str::from_utf8(h).ok()).ok_or_else(|| bad(path, ".npy header is truncated or not text"))?;
-    let dtype = match header_field(header, "descr").map(|d| d.trim_matches(['\'', '"'])) {
-        Some("|u1" | "<u1" | "u1" | "|b1") => Dtype::U8,
-        Some("<f4") => Dtype::F32,
-        d => return Err(bad(path, format!(".npy dtype {} (uint8 or little-endian float32 expected)", d.unwrap_or("missing")))),
-    };
-    if header_field(header, "fortran_order") != Some("False") {
+/// Parse a `.npy` header (npyz) and insist on C order, `dtype` and `shape`; the reader is left
+/// at the first data byte.
+fn npy_header(path: &Path, r: impl std::io::Read, dtype: Dtype, shape: &[usize]) -> Result<(), RecordError> {
+    let h = npyz::NpyHeader::from_reader(r).map_err(|e| bad(path, format!("not a readable .npy file: {e}")))?;
+    if h.order() != npyz::Order::C {
         return Err(bad(path, ".npy array is not in C order (fortran_order must be False)"));
     }
-    let shape_text = header_field(header, "shape").ok_or_else(|| bad(path, ".npy header has no shape"))?;
-    let shape = shape_text
-        .trim_matches(['(', ')'])
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse::<usize>())
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|_| bad(path, format!(".npy shape {shape_text} is not a tuple of sizes")))?;
-    Ok(Npy { dtype, shape, data_at: start + len })
+    let descr = match h.dtype() {
+        npyz::DType::Plain(t) => t.to_string(),
+        other => other.descr(),
+    };
+    let got = match descr.as_str() {
+        "|u1" | "<u1" | "|b1" => Some(Dtype::U8),
+        "<f4" => Some(Dtype::F32),
+        _ => None,
+    };
+    let got_shape: Vec<usize> = h.shape().iter().map(|&d| d as usize).collect();
+    if got != Some(dtype) || got_shape != shape {
+        return Err(bad(path, format!("array is {descr} of shape {got_shape:?}, expected {dtype:?} of shape {shape:?}")));
+    }
+    Ok(())
 }
 
 /// Read a `.npy` and insist on its dtype and shape; returns the raw little-endian data.
 fn read_npy(path: &Path, dtype: Dtype, shape: &[usize]) -> Result<Vec<u8>, RecordError> {
     let bytes = std::fs::read(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
-    let npy = parse_npy(path, &bytes)?;
-    if npy.dtype != dtype || npy.shape != shape {
-        return Err(bad(path, format!("array is {:?} of shape {:?}, expected {dtype:?} of shape {shape:?}", npy.dtype, npy.shape)));
+    let mut rest: &[u8] = &bytes;
+    npy_header(path, &mut rest, dtype, shape)?;
+    let n = shape.iter().product::<usize>() * dtype.bytes();
+    if rest.len() != n {
+        return Err(bad(path, format!("{} data bytes, the shape needs {n}", rest.len())));
     }
-    let n: usize = shape.iter().product::<usize>() * if dtype == Dtype::F32 { 4 } else { 1 };
-    let data = &bytes[npy.data_at..];
-    if data.len() != n {
-        return Err(bad(path, format!("{} data bytes, the shape needs {n}", data.len())));
-    }
-    Ok(data.to_vec())
+    Ok(rest.to_vec())
 }
 
-/// Only the header of a `.npy` (to check every node file before writing anything).
+/// Only the header of a `.npy` (to check every node file before writing anything), and that
+/// the file's length is the header's plus the data the shape needs.
 fn check_npy_header(path: &Path, dtype: Dtype, shape: &[usize]) -> Result<(), RecordError> {
     use std::io::Read;
+    let read_err = |e: std::io::Error| bad(path, format!("cannot read: {e}"));
+    let mut f = std::fs::File::open(path).map_err(read_err)?;
     let mut head = vec![0u8; 4096];
-    let mut f = std::fs::File::open(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
-    let n = f.read(&mut head).map_err(|e| bad(path, format!("cannot read: {e}")))?;
-    let npy = parse_npy(path, &head[..n])?;
-    if npy.dtype != dtype || npy.shape != shape {
-        return Err(bad(path, format!("array is {:?} of shape {:?}, expected {dtype:?} of shape {shape:?}", npy.dtype, npy.shape)));
-    }
-    let want = (npy.data_at + shape.iter().product::<usize>() * if dtype == Dtype::F32 { 4 } else { 1 }) as u64;
-    let len = f.metadata().map_err(|e| bad(path, format!("cannot read: {e}")))?.len();
+    let n = f.read(&mut head).map_err(read_err)?;
+    let mut rest: &[u8] = &head[..n];
+    npy_header(path, &mut rest, dtype, shape)?;
+    let data_at = n - rest.len();
+    let want = (data_at + shape.iter().product::<usize>() * dtype.bytes()) as u64;
+    let len = f.metadata().map_err(read_err)?.len();
     if len != want {
         return Err(bad(path, format!("file is {len} bytes, its header says {want}")));
     }
@@ -310,7 +295,11 @@ mod tests {
     use super::*;
 
     fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
-        let mut h = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+        npy_in(descr, "False", shape, data)
+    }
+
+    fn npy_in(descr: &str, fortran_order: &str, shape: &str, data: &[u8]) -> Vec<u8> {
+        let mut h = format!("{{'descr': '{descr}', 'fortran_order': {fortran_order}, 'shape': {shape}, }}");
         while (10 + h.len() + 1) % 64 != 0 {
             h.push(' ');
         }
@@ -325,15 +314,29 @@ mod tests {
     #[test]
     fn npy_headers_parse_and_wrong_ones_are_named() {
         let p = Path::new("x.npy");
-        let n = parse_npy(p, &npy("|u1", "(2, 3)", &[0; 6])).unwrap();
-        assert_eq!((n.dtype, n.shape), (Dtype::U8, vec![2, 3]));
-        let n = parse_npy(p, &npy("<f4", "(6, 4, 4)", &[])).unwrap();
-        assert_eq!((n.dtype, n.shape), (Dtype::F32, vec![6, 4, 4]));
-        let n = parse_npy(p, &npy("<f4", "(5,)", &[])).unwrap();
-        assert_eq!(n.shape, vec![5]);
-        let e = parse_npy(p, &npy("<f8", "(2,)", &[])).err().unwrap().to_string();
+        let ok = |b: Vec<u8>, d, shape: &[usize]| npy_header(p, &b[..], d, shape);
+        ok(npy("|u1", "(2, 3)", &[0; 6]), Dtype::U8, &[2, 3]).unwrap();
+        ok(npy("<f4", "(6, 4, 4)", &[]), Dtype::F32, &[6, 4, 4]).unwrap();
+        ok(npy("<f4", "(5,)", &[]), Dtype::F32, &[5]).unwrap();
+        let e = ok(npy("<f8", "(2,)", &[]), Dtype::F32, &[2]).unwrap_err().to_string();
         assert!(e.contains("x.npy") && e.contains("<f8"), "{e}");
-        let e = parse_npy(p, b"PNG....data").err().unwrap().to_string();
-        assert!(e.contains("not a .npy"), "{e}");
+        let e = ok(npy("<f4", "(2, 3)", &[]), Dtype::F32, &[3, 2]).unwrap_err().to_string();
+        assert!(e.contains("[2, 3]") && e.contains("[3, 2]"), "{e}");
+        let e = npy_header(p, &b"PNG....data"[..], Dtype::U8, &[1]).unwrap_err().to_string();
+        assert!(e.contains("x.npy") && e.contains("not a readable .npy"), "{e}");
+        let e = ok(npy_in("|u1", "True", "(2, 3)", &[0; 6]), Dtype::U8, &[2, 3]).unwrap_err().to_string();
+        assert!(e.contains("C order"), "{e}");
+    }
+
+    #[test]
+    fn npy_data_length_is_checked_against_the_shape() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("m.npy");
+        std::fs::write(&f, npy("|u1", "(2, 3)", &[7; 6])).unwrap();
+        assert_eq!(read_npy(&f, Dtype::U8, &[2, 3]).unwrap(), vec![7; 6]);
+        check_npy_header(&f, Dtype::U8, &[2, 3]).unwrap();
+        std::fs::write(&f, npy("|u1", "(2, 3)", &[7; 5])).unwrap();
+        assert!(read_npy(&f, Dtype::U8, &[2, 3]).unwrap_err().to_string().contains("5 data bytes"));
+        assert!(check_npy_header(&f, Dtype::U8, &[2, 3]).unwrap_err().to_string().contains("its header says"));
     }
 }
