@@ -176,8 +176,9 @@ pub struct RuntimeConfig {
 pub const MAX_EPISODES_IN_FLIGHT: usize = 1024;
 
 /// The in-memory feature cache's default budget, MiB: 2,000 FILD-Nav episodes over the six
-/// bundled scenes hold about 1.7 GB of features without one.
-pub const DEFAULT_FEATURE_CACHE_MB: u64 = 1024;
+/// bundled scenes hold about 1.7 GB of features without one. With 896 MiB that run peaks at
+/// 1.92 GB RSS (2.05 GB with 1,024 MiB), inside the scale issue's 2 GB.
+pub const DEFAULT_FEATURE_CACHE_MB: u64 = 896;
 
 impl RuntimeConfig {
     /// The cross-episode batching options (None: off).
