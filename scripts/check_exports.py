@@ -250,6 +250,14 @@ def main():
               "seconds": seconds}
     report_path.write_text(json.dumps(report, indent=2))
     print(f"check_exports: {len(modules)} exported files, report {report_path} ({seconds['total']:.0f} s)")
+    # Only the exports above read the checkpoints' weights (2 GB of random init); vln's test reads
+    # the exports and the tokenizer sources. The weights go, so CI's disk holds one copy, not two.
+    freed = 0
+    for f in sorted(ck.rglob("*")):
+        if f.is_file() and not f.is_symlink() and f.stat().st_size > 16 << 20:
+            freed += f.stat().st_size
+            f.unlink()
+    print(f"check_exports: removed the checkpoints' weight files ({freed / 1e9:.1f} GB)")
 
 
 if __name__ == "__main__":

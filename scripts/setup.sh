@@ -15,13 +15,16 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 step() { printf '\n== %s\n' "$*"; }
+free_disk() { df -h --output=avail . | tail -1 | tr -d ' '; }
+# pip's cache would keep a second copy of every wheel (3 GB for torch's): never used twice here.
+pip_install() { "$@" --quiet --disable-pip-version-check --no-cache-dir; }
 
 step "python venv"
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
 if ! cmp -s scripts/requirements.txt .venv/.requirements 2>/dev/null; then
-  .venv/bin/pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
+  pip_install .venv/bin/pip install -r scripts/requirements.txt
   cp scripts/requirements.txt .venv/.requirements
 fi
 .venv/bin/python --version
@@ -55,7 +58,9 @@ if [[ " $* " == *" --torch "* ]]; then
     python3 -m venv .venv-torch
   fi
   if ! cmp -s scripts/requirements-torch.txt .venv-torch/.requirements 2>/dev/null; then
-    .venv-torch/bin/pip install --quiet --disable-pip-version-check -r scripts/requirements-torch.txt
+    echo "installing: about 6 GB, $(free_disk) free"
+    pip_install .venv-torch/bin/pip install -r scripts/requirements-torch.txt ||
+      { echo "setup.sh: the torch venv did not install; $(free_disk) free now" >&2; exit 1; }
     cp scripts/requirements-torch.txt .venv-torch/.requirements
   fi
   .venv-torch/bin/python -c 'import torch, transformers; print("torch", torch.__version__, "transformers", transformers.__version__)'
@@ -77,7 +82,7 @@ if [[ " $* " == *" --gpu "* ]]; then
     python3 -m venv .venv-gpu
   fi
   if [ "$(cat .venv-gpu/.requirements 2>/dev/null)" != "$gpu_req" ]; then
-    .venv-gpu/bin/pip install --quiet --disable-pip-version-check "$gpu_req"
+    pip_install .venv-gpu/bin/pip install "$gpu_req"
     echo "$gpu_req" > .venv-gpu/.requirements
   fi
   # the providers the library was built with (CUDA is listed without a GPU, too)

@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 # and slurm-wlm (scripts/slurm/test_array.sh)
 bash scripts/setup.sh --torch --browser --slurm
 
-printf '\n== cargo test\n'
+printf '\n== cargo test (%s of disk free)\n' "$(df -h --output=avail . | tail -1 | tr -d ' ')"
 cargo test --release
 
 printf '\n== training code (scripts/vlntrain) on fake shards, and the smoke chain\n'
