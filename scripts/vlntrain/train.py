@@ -2,7 +2,7 @@
 shards: waypoint_predictor), `fild_waypoints` (the round-0 step shards' waypoint features:
 FILD-Nav's two predictors), `planner` (step shards: every planner set of
 models.PLANNER_SETS, end to end, in lockstep). Every stage is seeded, logs every loss to
-<logs>/<stage>.jsonl, plots <plots>/<stage>.png, writes <ckpt>/<set>/<stem>.pt (the chosen
+<logs>/<stage>.jsonl, plots <plots>/<stage>.png (a planner run with --sets: <stage>.<set>...png), writes <ckpt>/<set>/<stem>.pt (the chosen
 checkpoint) and <ckpt>/last/<set>/<stem>.pt (the last one), and records wall times in
 <logs>/times.json.
 """
@@ -143,7 +143,9 @@ class Stage:
         total = time.time() - self.t0
         tagged = self.name + self.cfg.tag
         Times(self.cfg.logs / "times.json").set_stage(tagged, total, modules_s, phases, extra)
-        png = plot(self.log.path, self.cfg.plots / f"{tagged}.png", title=f"vln trained set: {tagged} stage")
+        # processes that split the planner sets (--sets) may share --plots: the file names its sets
+        sets = "".join(f".{x}" for x in self.cfg.planner_sets or ()) if self.name == "planner" else ""
+        png = plot(self.log.path, self.cfg.plots / f"{tagged}{sets}.png", title=f"vln trained set: {tagged}{sets} stage")
         print(f"train[{self.name}]: {total:.1f} s; log {self.log.path}; curves {png}", flush=True)
         return total
 
