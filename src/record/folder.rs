@@ -70,11 +70,13 @@ enum Dtype {
 }
 
 impl Dtype {
-    fn bytes(self) -> usize {
-        match self {
+    /// The data bytes of an array of this dtype and `shape`.
+    fn data_bytes(self, shape: &[usize]) -> usize {
+        let item = match self {
             Dtype::U8 => 1,
             Dtype::F32 => 4,
-        }
+        };
+        shape.iter().product::<usize>() * item
     }
 }
 
@@ -110,7 +112,7 @@ fn read_npy(path: &Path, dtype: Dtype, shape: &[usize]) -> Result<Vec<u8>, Recor
     let bytes = std::fs::read(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
     let mut rest: &[u8] = &bytes;
     npy_header(path, &mut rest, dtype, shape)?;
-    let n = shape.iter().product::<usize>() * dtype.bytes();
+    let n = dtype.data_bytes(shape);
     if rest.len() != n {
         return Err(bad(path, format!("{} data bytes, the shape needs {n}", rest.len())));
     }
@@ -128,7 +130,7 @@ fn check_npy_header(path: &Path, dtype: Dtype, shape: &[usize]) -> Result<(), Re
     let mut rest: &[u8] = &head[..n];
     npy_header(path, &mut rest, dtype, shape)?;
     let data_at = n - rest.len();
-    let want = (data_at + shape.iter().product::<usize>() * dtype.bytes()) as u64;
+    let want = (data_at + dtype.data_bytes(shape)) as u64;
     let len = f.metadata().map_err(read_err)?.len();
     if len != want {
         return Err(bad(path, format!("file is {len} bytes, its header says {want}")));
