@@ -66,12 +66,14 @@ impl fmt::Display for InputNote {
     }
 }
 
+/// The sources are boxed: a `FormatError` is large, and every error that wraps this one would
+/// carry its size on every `Result` (clippy's `result_large_err`).
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
     #[error("{}: the episodes file {} that run.json lists cannot be read", run_json.display(), path.display())]
-    EpisodesFile { run_json: PathBuf, path: PathBuf, #[source] source: FormatError },
+    EpisodesFile { run_json: PathBuf, path: PathBuf, #[source] source: Box<FormatError> },
     #[error("{}: the scene capture {} that run.json lists cannot be read", run_json.display(), path.display())]
-    Capture { run_json: PathBuf, path: PathBuf, #[source] source: FormatError },
+    Capture { run_json: PathBuf, path: PathBuf, #[source] source: Box<FormatError> },
 }
 
 /// One episodes file the run listed, as it is now.
@@ -128,7 +130,7 @@ impl InputReader {
             if self.skip_missing(InputKind::EpisodesFile, &path, notes) {
                 continue;
             }
-            let (set, digest) = EpisodeSet::read_with_digest(&path).map_err(|source| InputError::EpisodesFile { run_json: self.run_json.clone(), path: path.clone(), source })?;
+            let (set, digest) = EpisodeSet::read_with_digest(&path).map_err(|e| InputError::EpisodesFile { run_json: self.run_json.clone(), path: path.clone(), source: Box::new(e) })?;
             if digest != f.sha256 {
                 notes.push(InputNote::Changed { kind: InputKind::EpisodesFile, path: path.clone(), sha256: digest, recorded: f.sha256.clone() });
             }
@@ -148,7 +150,7 @@ impl InputReader {
         if self.skip_missing(InputKind::Capture, &path, notes) {
             return Ok(None);
         }
-        let capture = SceneCapture::open(&path).map_err(|source| InputError::Capture { run_json: self.run_json.clone(), path: path.clone(), source })?;
+        let capture = SceneCapture::open(&path).map_err(|e| InputError::Capture { run_json: self.run_json.clone(), path: path.clone(), source: Box::new(e) })?;
         if capture.digest() != listed.sha256 {
             notes.push(InputNote::Changed { kind: InputKind::Capture, path, sha256: capture.digest().to_string(), recorded: listed.sha256.clone() });
         }

@@ -33,7 +33,7 @@ pub enum AblateError {
     #[error("variant `{variant}`: {message}")]
     Variant { variant: String, message: String },
     #[error("{}: variant `{variant}`: [agent]: {source}", config.display())]
-    VariantAgent { config: PathBuf, variant: String, #[source] source: crate::agents::AgentError },
+    VariantAgent { config: PathBuf, variant: String, #[source] source: Box<crate::agents::AgentError> },
     #[error("variant `{variant}`: {source}")]
     Run { variant: String, source: Box<EvalError> },
     #[error(transparent)]
@@ -278,7 +278,7 @@ pub fn run_ablation(ablation: &AblationConfig, source: &Path, opts: &AblateOptio
         ctx.ort_library = cfg.runtime.library.clone();
         ctx.device = cfg.device();
         agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx)
-            .map_err(|e| AblateError::VariantAgent { config: source.to_path_buf(), variant: v.name.clone(), source: e })?;
+            .map_err(|e| AblateError::VariantAgent { config: source.to_path_buf(), variant: v.name.clone(), source: Box::new(e) })?;
     }
 
     let dir = create_unique(&opts.out.clone().unwrap_or_else(|| ablation.output.dir.clone()), &format!("{}-{}", ablation.name, utc_stamp()))?;

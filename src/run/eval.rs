@@ -36,7 +36,7 @@ pub enum EvalError {
     Folder(#[from] FolderError),
     /// The `[agent]` table does not build: unknown agent, unknown option, bad value, models.
     #[error("{}: [agent]: {source}", config.display())]
-    AgentConfig { config: PathBuf, #[source] source: AgentError },
+    AgentConfig { config: PathBuf, #[source] source: Box<AgentError> },
     #[error("agent: {0}")]
     Agent(#[from] AgentError),
     #[error("{}: {reason}", path.display())]
@@ -295,7 +295,7 @@ pub fn run_eval(config: &EvalConfig, opts: &RunOptions, reporter: &dyn Reporter)
     ctx.feature_cache_bytes = cfg.runtime.feature_cache_bytes();
     ctx.device = cfg.device();
     ctx.encoder_batcher = cfg.runtime.encoder_batching().map(|o| std::sync::Arc::new(crate::models::EncoderBatcher::new(o)));
-    let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|source| EvalError::AgentConfig { config: cfg.path.clone(), source })?;
+    let factory = agents::build(cfg.agent_name(), &cfg.agent_options(), &ctx).map_err(|e| EvalError::AgentConfig { config: cfg.path.clone(), source: Box::new(e) })?;
 
     let mut sets = Vec::new();
     for file in &cfg.episodes.files {

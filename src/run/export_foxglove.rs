@@ -112,7 +112,7 @@ pub enum ExportError {
     #[error("{}: not a run folder (its run.json cannot be read)", dir.display())]
     NotARun { dir: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: the run's episode records cannot be read", path.display())]
-    Records { path: PathBuf, #[source] source: ResultsError },
+    Records { path: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: no finished episode to export", path.display())]
     NoEpisodes { path: PathBuf },
     #[error(transparent)]
@@ -122,7 +122,7 @@ pub enum ExportError {
     #[error("{}: episode {key}: scene `{scene}` has no capture among those run.json lists; export without the views (--no-views)", run_json.display())]
     NoCapture { run_json: PathBuf, key: String, scene: String },
     #[error("{}: the capture of episode {key} cannot be used for its views; export without them (--no-views)", path.display())]
-    Capture { path: PathBuf, key: String, #[source] source: FormatError },
+    Capture { path: PathBuf, key: String, #[source] source: Box<FormatError> },
     #[error("episode {key}: its scene's capture cannot be read for the views; export without them (--no-views)")]
     CaptureInput { key: String, #[source] source: InputError },
     #[error("{}: episode {key}: its agent trace cannot be exported", records.display())]
@@ -288,7 +288,7 @@ impl Captures {
         let capture = &self.open[&path];
         if capture.scene_id() != scene || capture.profile() != profile {
             let source = FormatError::bad(&path, "/scene/metadata", format!("holds scene `{}` with profile `{}`, the episode needs scene `{scene}` with profile `{}`", capture.scene_id(), capture.profile().name, profile.name));
-            return Err(ExportError::Capture { path, key: key.into(), source });
+            return Err(ExportError::Capture { path, key: key.into(), source: Box::new(source) });
         }
         Ok(capture)
     }
@@ -384,7 +384,7 @@ pub fn export_run(dir: &Path, out: Option<&Path>, options: ExportOptions) -> Res
     let manifest = io::load_manifest(dir).map_err(|source| ExportError::NotARun { dir: dir.to_path_buf(), source: Box::new(source) })?;
     let run_json = dir.join(results::MANIFEST_FILE);
     let records_path = dir.join(results::EPISODES_FILE);
-    let mut recs = io::read_records_checked(&records_path, Some(&manifest.config_hash)).map_err(|source| ExportError::Records { path: records_path.clone(), source })?;
+    let mut recs = io::read_records_checked(&records_path, Some(&manifest.config_hash)).map_err(|e| ExportError::Records { path: records_path.clone(), source: Box::new(e) })?;
     recs.sort_by_key(|r| r.key());
     let mut report = ExportReport { complete: dir.join(results::SUMMARY_FILE).is_file(), ..Default::default() };
     let kept: Vec<&EpisodeRecord> = recs.iter().filter(|r| !r.trajectory.is_empty()).collect();
@@ -517,7 +517,7 @@ fn write_all(o: &mut Out, ctx: &Ctx, manifest: &results::RunManifest, kept: &[&E
                 }
                 let capture = captures.get(run_json, &key, &rec.scene_id, profile, &mut report.warnings)?;
                 let (node, _) = capture.nearest_node(s.position).ok_or_else(|| bad(format!("no lattice node of {} near planning position {:?}", capture.path().display(), s.position)))?;
-                let cube = capture.cube(node).map_err(|source| ExportError::Capture { path: capture.path().to_path_buf(), key: key.clone(), source })?;
+                let cube = capture.cube(node).map_err(|e| ExportError::Capture { path: capture.path().to_path_buf(), key: key.clone(), source: Box::new(e) })?;
                 // As agents::perception::Panorama renders them: view 0 at the heading snapped to
                 // the bucket, view i turned i x 30 degrees clockwise.
                 let per_turn = (360.0 / bucket_deg).round();

@@ -51,7 +51,7 @@ pub enum VlnceExportError {
     #[error("{}: not a run folder (its run.json cannot be read)", dir.display())]
     NotARun { dir: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: the run's episode records cannot be read", path.display())]
-    Records { path: PathBuf, #[source] source: ResultsError },
+    Records { path: PathBuf, #[source] source: Box<ResultsError> },
     #[error("{}: no finished episode to export{}", path.display(), only.as_ref().map(|s| format!(" in split {s} (the run has {})", splits)).unwrap_or_default())]
     NoEpisodes { path: PathBuf, only: Option<String>, splits: String },
     #[error(transparent)]
@@ -61,7 +61,7 @@ pub enum VlnceExportError {
     #[error("{}: instruction_id {id} is used by episodes {first} and {second}: RxR's predictions could not tell them apart", path.display())]
     SharedInstruction { path: PathBuf, id: String, first: String, second: String },
     #[error("{}: cannot be written", path.display())]
-    Write { path: PathBuf, #[source] source: ResultsError },
+    Write { path: PathBuf, #[source] source: Box<ResultsError> },
 }
 
 /// One file written.
@@ -122,7 +122,7 @@ fn pretty(value: &impl Serialize, indent: &[u8]) -> Vec<u8> {
 pub fn export_vlnce(dir: &Path, format: VlnceFormat, out: Option<&Path>, only: Option<&str>) -> Result<VlnceExport, VlnceExportError> {
     let manifest = io::load_manifest(dir).map_err(|source| VlnceExportError::NotARun { dir: dir.to_path_buf(), source: Box::new(source) })?;
     let records_path = dir.join(results::EPISODES_FILE);
-    let mut recs = io::read_records_checked(&records_path, Some(&manifest.config_hash)).map_err(|source| VlnceExportError::Records { path: records_path.clone(), source })?;
+    let mut recs = io::read_records_checked(&records_path, Some(&manifest.config_hash)).map_err(|e| VlnceExportError::Records { path: records_path.clone(), source: Box::new(e) })?;
     recs.sort_by_key(|r| r.key());
     let mut report = VlnceExport::default();
     let mut groups: BTreeMap<(String, String), Vec<&EpisodeRecord>> = BTreeMap::new();
@@ -204,8 +204,8 @@ pub fn export_vlnce(dir: &Path, format: VlnceFormat, out: Option<&Path>, only: O
                 pretty(&StatsCkpt { distance_to_goal: s.ne, success: s.sr, spl: s.spl, ndtw: s.ndtw, path_length: s.tl, oracle_success: s.osr, steps_taken: s.steps }, b"    ")
             }
         };
-        std::fs::create_dir_all(&out_dir).map_err(|e| VlnceExportError::Write { path: path.clone(), source: ResultsError::Io { path: out_dir.clone(), source: e } })?;
-        io::write_atomic(&path, &bytes).map_err(|source| VlnceExportError::Write { path: path.clone(), source })?;
+        std::fs::create_dir_all(&out_dir).map_err(|e| VlnceExportError::Write { path: path.clone(), source: Box::new(ResultsError::Io { path: out_dir.clone(), source: e }) })?;
+        io::write_atomic(&path, &bytes).map_err(|e| VlnceExportError::Write { path: path.clone(), source: Box::new(e) })?;
         report.files.push(WrittenFile { path, dataset: dataset.clone(), split: split.clone(), episodes: recs.len() });
     }
     Ok(report)

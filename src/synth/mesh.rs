@@ -123,7 +123,7 @@ pub fn glb_bytes(t: &Triangles) -> Result<Vec<u8>, Box<dyn std::error::Error + S
     for (data, target) in sections {
         let offset = bin.len();
         bin.extend_from_slice(&data);
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         views.push(root.push(json::buffer::View {

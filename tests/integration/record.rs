@@ -428,7 +428,7 @@ fn room_glb(turn: fn([f32; 3]) -> [f32; 3]) -> Vec<u8> {
     let mut bin: Vec<u8> = Vec::new();
     let mut views = vec![];
     let mut push = |bin: &mut Vec<u8>, bytes: &[u8]| {
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         views.push(serde_json::json!({ "buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len() }));
@@ -463,7 +463,7 @@ fn room_glb(turn: fn([f32; 3]) -> [f32; 3]) -> Vec<u8> {
     let rest: Vec<&Quad> = quads[1..].iter().collect();
     let walls = primitive(&mut bin, &rest, false, 1);
     let image = push(&mut bin, &png_bytes);
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let json = serde_json::json!({
@@ -484,7 +484,7 @@ fn room_glb(turn: fn([f32; 3]) -> [f32; 3]) -> Vec<u8> {
         "accessors": accessors,
     });
     let mut j = serde_json::to_vec(&json).unwrap();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let mut out = Vec::new();

@@ -132,7 +132,7 @@ pub fn peaks_from_probs(probs: &[f32]) -> Vec<Peak> {
             let r = ix / NUM_DISTANCES;
             // padding rows dropped; a kept cell whose probability underflowed to 0 is not a
             // peak for `nonzero()` either
-            r >= 1 && r <= NUM_ANGLES && padded[ix] != 0.0
+            (1..=NUM_ANGLES).contains(&r) && padded[ix] != 0.0
         })
         .collect();
     kept.sort_unstable();

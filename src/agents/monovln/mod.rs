@@ -516,7 +516,7 @@ impl Episode<'_> {
         let feats = vm.encoder.run_one(&[("feature_map", &maps), ("token_mask", &masks)], "view_features").map_err(model_err)?;
         let rgb: Vec<Vec<f32>> = feats.as_f32().unwrap_or(&[]).chunks(512).map(<[f32]>::to_vec).collect();
         let dfeat = vm.depth.run_one(&[("depth", &d)], "depth_features").map_err(model_err)?;
-        let depth: Vec<Vec<f32>> = crate::models::cache::split_rows(dfeat).map_err(model_err)?.iter().map(|f| spatial_mean(f)).collect();
+        let depth: Vec<Vec<f32>> = crate::models::cache::split_rows(dfeat).map_err(model_err)?.iter().map(spatial_mean).collect();
         let out = encode_panorama(&vm.panorama, &cw_to_cc(&rgb), &cw_to_cc(&depth), wps)?;
         self.p.timings.add(Stage::View, t0.elapsed());
         Ok(out)
