@@ -55,6 +55,30 @@ fn check_out() -> &'static Path {
     })
 }
 
+/// Once the exports exist, check_exports.py removes the fake checkpoints' weights (2 GB of random
+/// init, read by nothing after the export), so CI's disk holds the exports and not both.
+#[test]
+fn the_fake_checkpoints_weights_are_gone_once_exported() {
+    fn big_files(dir: &Path, out: &mut Vec<String>) {
+        for e in std::fs::read_dir(dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+            let p = e.unwrap().path();
+            let meta = std::fs::symlink_metadata(&p).unwrap();
+            if meta.is_dir() {
+                big_files(&p, out);
+            } else if meta.is_file() && meta.len() > 16 << 20 {
+                out.push(format!("{} ({} bytes)", p.display(), meta.len()));
+            }
+        }
+    }
+    let ck = check_out().join("checkpoints");
+    assert!(ck.join("CHECKPOINTS.json").is_file(), "{}: no CHECKPOINTS.json", ck.display());
+    let mut big = Vec::new();
+    big_files(&ck, &mut big);
+    assert!(big.is_empty(), "weight files left after the exports: {big:#?}");
+    // what the tokenizer test reads is still there
+    assert!(ck.join("hf/clip-vit-base-patch32/tokenizer.json").is_file());
+}
+
 fn report() -> Value {
     let p = check_out().join("report.json");
     serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
