@@ -414,7 +414,7 @@ class AllWithDataCommands(unittest.TestCase):
                    "landmark_panoramas=4", "waypoints=2", "planner=2"]
         cls.args = ["all", "--vln", str(cls.vln), "--data", str(cls.tmp / "data"), "--out", str(cls.tmp / "models"),
                     "--plots", str(cls.tmp / "plots"), "--arch", "tiny", "--eval-every", "1", "--dagger", "1",
-                    *[x for b in budgets for x in ("--budget", b)]]
+                    "--lr", "planner=5e-4", *[x for b in budgets for x in ("--budget", b)]]
         env = dict(os.environ, FAKE_VLN_LOG=str(cls.log))
         cls.p = subprocess.run([sys.executable, str(HERE / "train_models.py"), *cls.args], capture_output=True, text=True, env=env)
         cls.chain = cls.calls(cls) if cls.log.is_file() else []
@@ -426,6 +426,19 @@ class AllWithDataCommands(unittest.TestCase):
     def calls(self):
         import json
         return [json.loads(x) for x in self.log.read_text().splitlines()]
+
+    def test_the_planner_rate_given_is_the_rate_recorded(self):
+        import json
+        self.assertEqual(self.p.returncode, 0, self.p.stdout[-4000:] + self.p.stderr[-4000:])
+        val = json.loads((self.tmp / "data/logs/planner_val_seen.json").read_text())
+        for tag in ("planner.round0", "planner.round1"):
+            self.assertEqual(val[tag]["lr"], 5e-4, tag)
+
+    def test_an_unknown_rate_name_is_refused(self):
+        p = subprocess.run([sys.executable, str(HERE / "train_models.py"), "planner", "--data", str(self.tmp / "none"),
+                            "--lr", "plannr=1e-3"], capture_output=True, text=True)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn("--lr plannr: no such rate", p.stderr)
 
     def test_the_chain_runs_the_data_commands_in_order(self):
         self.assertEqual(self.p.returncode, 0, self.p.stdout[-4000:] + self.p.stderr[-4000:])

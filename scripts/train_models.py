@@ -37,7 +37,9 @@ target/train/ckpt/last/<set>/<stem>.pt; per-set val_seen accuracies in
 target/train/logs/planner_val_seen.json.
 
 --budget NAME=STEPS sets optimiser steps (names: clip, dinov2, semantic_encoder, depth_encoder,
-landmark_scorer, landmark_panoramas, waypoints, planner).
+landmark_scorer, landmark_panoramas, waypoints, planner). --lr NAME=RATE sets a peak learning
+rate (names: cnn, the image and depth encoders; transformer, the landmark scorer and waypoint
+predictors; planner, every planner set).
 """
 import argparse
 import json
@@ -268,6 +270,7 @@ def main(argv=None):
                     help="torch threads (1: on a 2-core machine shared with other jobs two threads ran 2x slower)")
     ap.add_argument("--arch", choices=["default", "tiny"], default="default")
     ap.add_argument("--budget", action="append", default=[], metavar="NAME=STEPS")
+    ap.add_argument("--lr", action="append", default=[], metavar="NAME=RATE")
     ap.add_argument("--eval-every", type=int, default=250)
     ap.add_argument("--rounds", type=int, nargs="+", help="planner: train on these DAgger rounds only (default all)")
     ap.add_argument("--warm-start", action="store_true", help="planner: start every set from its chosen checkpoint")
@@ -305,8 +308,14 @@ def main(argv=None):
         if k not in TR.BUDGETS:
             sys.exit(f"train_models: --budget {k}: no such budget ({', '.join(TR.BUDGETS)})")
         budgets[k] = int(v)
+    rates = {}
+    for x in a.lr:
+        k, v = x.split("=", 1)
+        if k not in TR.LR:
+            sys.exit(f"train_models: --lr {k}: no such rate ({', '.join(TR.LR)})")
+        rates[k] = float(v)
     cfg = TR.Config(root=a.data, ckpt=a.ckpt, logs=a.logs, plots=a.plots, seed=a.seed, threads=a.threads,
-                    arch=a.arch, smoke=a.smoke, budgets=budgets, eval_every=a.eval_every, rounds=a.rounds,
+                    arch=a.arch, smoke=a.smoke, budgets=budgets, rates=rates, eval_every=a.eval_every, rounds=a.rounds,
                     warm_start=a.warm_start, planner_sets=a.sets)
     times = Times(a.logs / "times.json")
     summary = []  # (what, seconds or None, note)

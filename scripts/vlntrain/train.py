@@ -53,6 +53,7 @@ class Config:
     arch: str = "default"
     smoke: bool = False
     budgets: dict = field(default_factory=dict)
+    rates: dict = field(default_factory=dict)  # peak learning rates over LR (train_models.py --lr)
     eval_every: int = 250
     rounds: list = None  # DAgger rounds of the step shards (None: all)
     val_views: int = 384
@@ -69,6 +70,9 @@ class Config:
         b = dict(SMOKE_BUDGETS if self.smoke else BUDGETS)
         b.update(self.budgets)
         return int(b[name])
+
+    def lr(self, name):
+        return float(self.rates.get(name, LR[name]))
 
     def batch(self, name):
         return (SMOKE_BATCH if self.smoke else BATCH)[name]
@@ -372,11 +376,11 @@ def stage_encoders(cfg):
     heads = EncoderHeads(concepts.C + concepts.K + concepts.R, n_classes)
     texts = ClipTexts()
     groups = {  # trained unit: (modules, head parameters, lr, budget)
-        "clip": (["clip_image", "clip_text"], [heads.logit_scale], LR["cnn"] * 0.5, cfg.budget("clip")),
-        "dinov2": (["dinov2"], list(heads.dino.parameters()), LR["cnn"] * 0.5, cfg.budget("dinov2")),
-        "semantic_encoder": (["semantic_encoder"], list(heads.sem.parameters()), LR["cnn"], cfg.budget("semantic_encoder")),
+        "clip": (["clip_image", "clip_text"], [heads.logit_scale], cfg.lr("cnn") * 0.5, cfg.budget("clip")),
+        "dinov2": (["dinov2"], list(heads.dino.parameters()), cfg.lr("cnn") * 0.5, cfg.budget("dinov2")),
+        "semantic_encoder": (["semantic_encoder"], list(heads.sem.parameters()), cfg.lr("cnn"), cfg.budget("semantic_encoder")),
         "depth_encoder": (["depth_encoder"], list(heads.free.parameters()) + list(heads.coarse.parameters()),
-                          LR["cnn"], cfg.budget("depth_encoder")),
+                          cfg.lr("cnn"), cfg.budget("depth_encoder")),
     }
     opt, sched, params = {}, {}, {}
     for g, (ms, hp, lr, n) in groups.items():
@@ -558,9 +562,9 @@ def train_landmark_scorer(st, clip_image, clip_text, texts, concepts, train_shar
     scorer = st.build("landmark_scorer")
     head = ScorerHead()
     params = list(scorer.parameters()) + list(head.parameters())
-    opt = adamw(params, LR["transformer"])
+    opt = adamw(params, cfg.lr("transformer"))
     total = cfg.budget("landmark_scorer")
-    sched = Schedule(opt, total, LR["transformer"])
+    sched = Schedule(opt, total, cfg.lr("transformer"))
     bs = cfg.batch("landmark")
 
     def run(samples, feats_o):
@@ -648,8 +652,8 @@ def train_waypoint_predictors(st, set_, stems, train_paths, load, val):
     cfg = st.cfg
     mods = {s: st.build(s) for s in stems}
     total = cfg.budget("waypoints")
-    opt = {s: adamw(m.parameters(), LR["transformer"]) for s, m in mods.items()}
-    sched = {s: Schedule(opt[s], total, LR["transformer"]) for s in mods}
+    opt = {s: adamw(m.parameters(), cfg.lr("transformer")) for s, m in mods.items()}
+    sched = {s: Schedule(opt[s], total, cfg.lr("transformer")) for s in mods}
     best = {s: float("inf") for s in mods}
     step = 0
     bs = cfg.batch("waypoints")
@@ -931,9 +935,9 @@ def stage_planner(cfg):
                                       f"this run builds {st.archs[s]}")
                 mods[s] = m
         params = [p for m in mods.values() for p in m.parameters()]
-        opt = adamw(params, LR["planner"])
+        opt = adamw(params, cfg.lr("planner"))
         fstem = next((s for s in stems if s in M.MVTOPO_FUSIONS), None)
-        runs[name] = {"mods": mods, "params": params, "opt": opt, "sched": Schedule(opt, total, LR["planner"]),
+        runs[name] = {"mods": mods, "params": params, "opt": opt, "sched": Schedule(opt, total, cfg.lr("planner")),
                       "forward": set_forward(set_kind(name), mods, fstem), "best": -1.0, "best_info": {}}
         for m in mods.values():
             m.train()
@@ -996,7 +1000,7 @@ def stage_planner(cfg):
                       "parameters": sum(M.parameters(m) for m in run["mods"].values())}
                for name, run in runs.items()}
     write_val_summary(cfg, summary, {"train_datasets": train_ds, "val_datasets": val_ds, "rounds": sorted(rounds) if rounds else "all",
-                                     "steps": total, "seed": cfg.seed, "warm_start": cfg.warm_start})
+                                     "steps": total, "seed": cfg.seed, "warm_start": cfg.warm_start, "lr": cfg.lr("planner")})
     for name, r in summary.items():
         say(f"train[planner]: {name}: best val_seen teacher-forced accuracy {r['val_seen_acc']} (step {r.get('step')}), "
             f"{r['s_per_step']:.3f} s per step")
