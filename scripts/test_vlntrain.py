@@ -434,11 +434,17 @@ class AllWithDataCommands(unittest.TestCase):
         for tag in ("planner.round0", "planner.round1"):
             self.assertEqual(val[tag]["lr"], 5e-4, tag)
 
-    def test_an_unknown_rate_name_is_refused(self):
+    def test_an_unknown_name_or_a_bad_value_is_refused(self):
         p = subprocess.run([sys.executable, str(HERE / "train_models.py"), "planner", "--data", str(self.tmp / "none"),
                             "--lr", "plannr=1e-3"], capture_output=True, text=True)
         self.assertNotEqual(p.returncode, 0)
         self.assertIn("--lr plannr: no such rate", p.stderr)
+        for flag, bad in (("--lr", "planner"), ("--lr", "planner=fast"), ("--budget", "planner=1.5")):
+            p = subprocess.run([sys.executable, str(HERE / "train_models.py"), "planner", "--data", str(self.tmp / "none"),
+                                flag, bad], capture_output=True, text=True)
+            self.assertNotEqual(p.returncode, 0, bad)
+            self.assertIn(f"{flag} {bad}: expected", p.stderr, bad)
+            self.assertNotIn("Traceback", p.stderr, bad)
 
     def test_the_chain_runs_the_data_commands_in_order(self):
         self.assertEqual(self.p.returncode, 0, self.p.stdout[-4000:] + self.p.stderr[-4000:])

@@ -255,6 +255,20 @@ def vln_check(a):
 
 
 # -------------------------------------------------------------------------------------------
+def name_values(flag, given, known, what, parse):
+    """NAME=VALUE options (--budget, --lr): a bad name or value exits with a usage line."""
+    out = {}
+    for x in given:
+        k, sep, v = x.partition("=")
+        if k not in known:
+            sys.exit(f"train_models: {flag} {k}: no such {what} ({', '.join(known)})")
+        try:
+            out[k] = parse(v)
+        except ValueError:
+            sys.exit(f"train_models: {flag} {x}: expected {k}=<{parse.__name__}>")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("stage", choices=STAGE_ORDER + ["export", "all"])
@@ -302,18 +316,8 @@ def main(argv=None):
             fake_data.write_all(a.data, a.seed)
     a.ckpt = a.ckpt or a.data / "ckpt"
     a.logs = a.logs or a.data / "logs"
-    budgets = {}
-    for x in a.budget:
-        k, v = x.split("=", 1)
-        if k not in TR.BUDGETS:
-            sys.exit(f"train_models: --budget {k}: no such budget ({', '.join(TR.BUDGETS)})")
-        budgets[k] = int(v)
-    rates = {}
-    for x in a.lr:
-        k, v = x.split("=", 1)
-        if k not in TR.LR:
-            sys.exit(f"train_models: --lr {k}: no such rate ({', '.join(TR.LR)})")
-        rates[k] = float(v)
+    budgets = name_values("--budget", a.budget, TR.BUDGETS, "budget", int)
+    rates = name_values("--lr", a.lr, TR.LR, "rate", float)
     cfg = TR.Config(root=a.data, ckpt=a.ckpt, logs=a.logs, plots=a.plots, seed=a.seed, threads=a.threads,
                     arch=a.arch, smoke=a.smoke, budgets=budgets, rates=rates, eval_every=a.eval_every, rounds=a.rounds,
                     warm_start=a.warm_start, planner_sets=a.sets)
