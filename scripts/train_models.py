@@ -259,7 +259,7 @@ def name_values(flag, given, known, what, parse):
     """NAME=VALUE options (--budget, --lr): a bad name or value exits with a usage line."""
     out = {}
     for x in given:
-        k, sep, v = x.partition("=")
+        k, _, v = x.partition("=")
         if k not in known:
             sys.exit(f"train_models: {flag} {k}: no such {what} ({', '.join(known)})")
         try:
