@@ -333,6 +333,31 @@ def prepare_fp16(module):
     return round_to_float16(fold_batchnorm(copy.deepcopy(module).eval()))
 
 
+def trace(module, contract, case, tmp, optional=(), fp16=False):
+    """The traced ONNX model of `module` (already rounded when `fp16`) on the inputs `case`,
+    written to `tmp` and read back, with float16 weights when `fp16`: the graph `export` checks
+    and scripts/recover_checkpoints.py maps back to a state dict. Returns (model, parameter
+    values, the vln.weights metadata)."""
+    ins, outs = contract_inputs(contract, optional), CONTRACTS[contract][1]
+    names_in, names_out = [s[0] for s in ins], [s[0] for s in outs]
+    dynamic = {n: {ax: d for ax, d in enumerate(dims) if isinstance(d, str)} for n, _, dims, *_ in ins + outs}
+    dynamic = {n: d for n, d in dynamic.items() if d}
+    no_fastpath()
+    quiet_tracing()
+    module.eval()
+    with torch.no_grad():
+        torch.onnx.export(module, case, str(tmp), input_names=names_in, output_names=names_out,
+                          dynamic_axes=dynamic, opset_version=18, do_constant_folding=True, dynamo=False)
+    m = onnx.load(str(tmp))
+    params = sum(int(np.prod(t.dims)) for t in m.graph.initializer)
+    weights = {}
+    if fp16:
+        n_conv, v_conv, v_left = weights_to_float16(m)
+        weights = {"vln.weights": f"float16 ({v_conv} values in {n_conv} initializers; {v_left} values in "
+                                  f"initializers under {FP16_MIN_ELEMENTS} values stay float32)"}
+    return m, params, weights
+
+
 def export(module, contract, path, make_inputs, variant="", meta=None, reference=None, record=False, sizes=None,
            optional=(), fp16=False):
     """Export `module` to `path` under `contract`: trace at the first size, check the file
@@ -344,28 +369,15 @@ def export(module, contract, path, make_inputs, variant="", meta=None, reference
     same way (prepare_fp16), and that rounded module is PyTorch's side of the agreement check."""
     if fp16:
         module = prepare_fp16(module)
-    ins, outs = contract_inputs(contract, optional), CONTRACTS[contract][1]
-    names_in, names_out = [s[0] for s in ins], [s[0] for s in outs]
-    dynamic = {n: {ax: d for ax, d in enumerate(dims) if isinstance(d, str)} for n, _, dims, *_ in ins + outs}
-    dynamic = {n: d for n, d in dynamic.items() if d}
+    names_out = [s[0] for s in CONTRACTS[contract][1]]
+    names_in = [s[0] for s in contract_inputs(contract, optional)]
     sizes = sizes or SIZES
     path = Path(path)
     tmp = path.with_name(path.name + ".partial")
-    no_fastpath()
-    quiet_tracing()
     module.eval()
     cases = [make_inputs(s) for s in sizes]
     try:
-        with torch.no_grad():
-            torch.onnx.export(module, cases[0], str(tmp), input_names=names_in, output_names=names_out,
-                              dynamic_axes=dynamic, opset_version=18, do_constant_folding=True, dynamo=False)
-        m = onnx.load(str(tmp))
-        params = sum(int(np.prod(t.dims)) for t in m.graph.initializer)
-        weights = {}
-        if fp16:
-            n_conv, v_conv, v_left = weights_to_float16(m)
-            weights = {"vln.weights": f"float16 ({v_conv} values in {n_conv} initializers; {v_left} values in "
-                                      f"initializers under {FP16_MIN_ELEMENTS} values stay float32)"}
+        m, params, weights = trace(module, contract, cases[0], tmp, optional, fp16)
         for k, v in {"vln.contract": contract, "vln.size": "checkpoint", "vln.variant": variant or "default",
                      "vln.parameters": str(params), **weights, **(meta or {})}.items():
             p = m.metadata_props.add()

@@ -350,6 +350,93 @@ class Float16Export(unittest.TestCase):
             E.weights_to_float16(model(w + np.float32(1e-4)))
 
 
+class RecoverCheckpoints(unittest.TestCase):
+    """scripts/recover_checkpoints.py: an exported planner set back to checkpoints."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = Path(tempfile.mkdtemp(prefix="vln-recover-"))
+        cls.stems = M.PLANNER_SETS["etpnav"]
+        cls.orig = {}
+        torch.manual_seed(3)
+        for stem in cls.stems:
+            arch = M.arch_for(stem, "tiny")
+            m = M.build(stem, arch)
+            with torch.no_grad():  # off the initialisation: LayerNorm weights and biases differ per layer
+                for prm in m.parameters():
+                    prm.add_(0.05 * torch.randn_like(prm))
+            M.save_ckpt(cls.tmp / "ckpt/etpnav" / f"{stem}.pt", stem, arch, m, {"test": "recover"})
+            cls.orig[stem] = (arch, m)
+        p = subprocess.run([sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(cls.tmp / "ckpt"),
+                            "--out", str(cls.tmp / "tree"), "--only", *[f"etpnav/{s}" for s in cls.stems]],
+                           capture_output=True, text=True)
+        assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp, ignore_errors=True)
+
+    def recover(self, tree, out):
+        return subprocess.run([sys.executable, str(HERE / "recover_checkpoints.py"), "--tree", str(tree), "--out", str(out),
+                               "--sets", "etpnav"], capture_output=True, text=True)
+
+    def test_recovered_checkpoints_hold_the_exported_weights(self):
+        from vlntrain.nn import round_to_float16
+        import copy
+        p = self.recover(self.tmp / "tree", self.tmp / "rec")
+        self.assertEqual(p.returncode, 0, p.stdout[-3000:] + p.stderr[-3000:])
+        for stem in self.stems:
+            arch, m = self.orig[stem]
+            got, ck = M.load_ckpt(self.tmp / "rec/etpnav" / f"{stem}.pt")
+            self.assertEqual(ck["arch"], arch, stem)
+            self.assertEqual(ck["meta"]["test"], "recover", stem)  # the exported vln.trained comes back
+            want = round_to_float16(copy.deepcopy(m)).state_dict()
+            for k, v in want.items():  # load_ckpt is the warm start's loader (strict)
+                self.assertTrue(torch.equal(got.state_dict()[k], v), f"{stem}: {k}")
+        self.assertIn("byte for byte", p.stdout)
+
+    def test_equal_parameters_the_exporter_merged_come_back_under_every_name(self):
+        # two LayerNorm biases with the same values: the exporter keeps one and passes it on by Identity
+        import copy
+        import onnx
+        stem = "panorama_encoder"
+        arch, m = self.orig[stem]
+        m2 = copy.deepcopy(m)
+        with torch.no_grad():
+            m2.depth_ln.bias.copy_(m2.rgb_ln.bias)
+        tmp = self.tmp / "merged"
+        M.save_ckpt(tmp / "ckpt/etpnav" / f"{stem}.pt", stem, arch, m2)
+        for s in self.stems:
+            if s != stem:
+                shutil.copy(self.tmp / "ckpt/etpnav" / f"{s}.pt", tmp / "ckpt/etpnav" / f"{s}.pt")
+        p = subprocess.run([sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(tmp / "ckpt"),
+                            "--out", str(tmp / "tree"), "--only", *[f"etpnav/{s}" for s in self.stems]], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 0, p.stderr[-3000:])
+        g = onnx.load(str(tmp / "tree/etpnav" / f"{stem}.onnx")).graph
+        self.assertNotIn("depth_ln.bias", {i.name for i in g.initializer})
+        p = self.recover(tmp / "tree", tmp / "rec")
+        self.assertEqual(p.returncode, 0, p.stdout[-3000:] + p.stderr[-3000:])
+        got, _ = M.load_ckpt(tmp / "rec/etpnav" / f"{stem}.pt")
+        self.assertTrue(torch.equal(got.depth_ln.bias, got.rgb_ln.bias))
+        self.assertTrue(torch.equal(got.depth_ln.bias, m2.rgb_ln.bias.half().float()))
+
+    def test_a_file_without_its_architecture_is_refused_and_nothing_is_written(self):
+        import onnx
+        tree = self.tmp / "noarch"
+        shutil.copytree(self.tmp / "tree", tree, symlinks=True)
+        f = tree / "etpnav/planner.onnx"
+        m = onnx.load(str(f))
+        keep = [q for q in m.metadata_props if q.key != "vln.arch"]
+        del m.metadata_props[:]
+        m.metadata_props.extend(keep)
+        onnx.save(m, str(f))
+        p = self.recover(tree, self.tmp / "noarch-out")
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn("planner.onnx: no vln.arch metadata", p.stderr)
+        self.assertNotIn("Traceback", p.stderr)
+        self.assertFalse((self.tmp / "noarch-out").exists())
+
+
 class SmokeChain(unittest.TestCase):
     def test_all_stages_and_the_export_on_fakes(self):
         import json

@@ -287,7 +287,7 @@ def main(argv=None):
     ap.add_argument("--lr", action="append", default=[], metavar="NAME=RATE")
     ap.add_argument("--eval-every", type=int, default=250)
     ap.add_argument("--rounds", type=int, nargs="+", help="planner: train on these DAgger rounds only (default all)")
-    ap.add_argument("--warm-start", action="store_true", help="planner: start every set from its chosen checkpoint")
+    ap.add_argument("--warm-start", action="store_true", help="planner: start every set from its chosen checkpoint (on a fresh machine: scripts/recover_checkpoints.py rebuilds them from models/trained)")
     ap.add_argument("--sets", nargs="+", choices=list(M.PLANNER_SETS), help="planner: only these sets")
     ap.add_argument("--tag", default="", help="one stage: appended to its log, plot, times and checkpoint-stage "
                                                "names, as `all` names its DAgger rounds (.round0, .round1)")
