@@ -76,16 +76,16 @@ def probe_value(k, shape):
     return v
 
 
-def trace_file(module, stem, arch, tok_json, tmpdir, tag):
+def trace_file(module, stem, arch, tok_json, tmpdir, tag, fp16):
     contract = VM.STEMS[stem][0]
     optional = [n for n in module.input_names if any(s[0] == n and E.is_optional(s) for s in E.CONTRACTS[contract][0])]
     make = E.vln_inputs(stem, module, arch, tok_json)
     case = make(E.vln_sizes(stem)[0])
-    m, _, _ = E.trace(module, contract, case, Path(tmpdir) / f"{stem}.{tag}.onnx", optional, fp16=True)
+    m, _, _ = E.trace(module, contract, case, Path(tmpdir) / f"{stem}.{tag}.onnx", optional, fp16=fp16)
     return m
 
 
-def mapping(stem, arch, tok_json, tmpdir):
+def mapping(stem, arch, tok_json, tmpdir, fp16):
     """initializer name -> (parameter name, transposed?) from a traced probe module."""
     probe = VM.build(stem, arch).eval()
     if any(isinstance(x, torch.nn.modules.batchnorm._BatchNorm) for x in probe.modules()):
@@ -96,7 +96,7 @@ def mapping(stem, arch, tok_json, tmpdir):
     with torch.no_grad():
         for k, (name, p) in enumerate(params.items()):
             p.copy_(torch.from_numpy(probe_value(k, tuple(p.shape))))
-    traced = initializers(trace_file(probe, stem, arch, tok_json, tmpdir, "probe"))
+    traced = initializers(trace_file(probe, stem, arch, tok_json, tmpdir, "probe", fp16))
     found, owner = {}, {}
     for iname, arr in traced.items():
         base = int(np.floor(arr.min())) - 1 if arr.size else -1
@@ -130,7 +130,8 @@ def recover(path, stem, tmpdir):
     arch = json.loads(meta["vln.arch"])
     tok_kind = VM.STEMS[stem][3]
     tok_json = VM.tokenizer_json(tok_kind)[0] if tok_kind else None
-    found = mapping(stem, arch, tok_json, tmpdir)
+    fp16 = meta.get("vln.weights", "").startswith("float16")  # as exported (export_checkpoints.py --fp32 keeps float32)
+    found = mapping(stem, arch, tok_json, tmpdir, fp16)
     values = initializers(shipped)
     module = VM.build(stem, arch).eval()
     params = dict(module.named_parameters())
@@ -142,7 +143,7 @@ def recover(path, stem, tmpdir):
             if tuple(arr.shape) != tuple(params[pname].shape):
                 raise RecoverError(f"{path}: `{iname}` is {list(arr.shape)}, parameter `{pname}` {list(params[pname].shape)}")
             params[pname].copy_(torch.from_numpy(np.ascontiguousarray(arr)))
-    again = raw_initializers(trace_file(module, stem, arch, tok_json, tmpdir, "check"))
+    again = raw_initializers(trace_file(module, stem, arch, tok_json, tmpdir, "check", fp16))
     orig = raw_initializers(shipped)
     differ = sorted(n for n in set(again) | set(orig) if again.get(n) != orig.get(n))
     if differ:

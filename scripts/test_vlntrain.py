@@ -420,6 +420,19 @@ class RecoverCheckpoints(unittest.TestCase):
         self.assertTrue(torch.equal(got.depth_ln.bias, got.rgb_ln.bias))
         self.assertTrue(torch.equal(got.depth_ln.bias, m2.rgb_ln.bias.half().float()))
 
+    def test_a_float32_export_recovers_exactly(self):
+        stem = "planner"
+        tmp = self.tmp / "fp32"
+        p = subprocess.run([sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(self.tmp / "ckpt"),
+                            "--out", str(tmp / "tree"), "--fp32", "--only", *[f"etpnav/{s}" for s in self.stems]],
+                           capture_output=True, text=True)
+        self.assertEqual(p.returncode, 0, p.stderr[-3000:])
+        p = self.recover(tmp / "tree", tmp / "rec")
+        self.assertEqual(p.returncode, 0, p.stdout[-3000:] + p.stderr[-3000:])
+        got, _ = M.load_ckpt(tmp / "rec/etpnav" / f"{stem}.pt")
+        for k, v in self.orig[stem][1].state_dict().items():  # float32 weights: no rounding to undo
+            self.assertTrue(torch.equal(got.state_dict()[k], v), k)
+
     def test_a_file_without_its_architecture_is_refused_and_nothing_is_written(self):
         import onnx
         tree = self.tmp / "noarch"
