@@ -20,7 +20,7 @@ else
   cfg=$tmp/etpnav_synthetic.toml
   sed 's#^models = .*#models = "models/synthetic"#' configs/etpnav_r2r.toml > "$cfg"
 fi
-stat() {  # wall s, encoder ms per planning step of the run folder under $1
+figures() {  # wall s, encoder ms per planning step of the run folder under $1
   python3 - "$1" <<'EOF'
 import glob, json, sys
 s = json.load(open(glob.glob(sys.argv[1] + "/*/summary.json")[0]))
@@ -36,7 +36,7 @@ for r in $(seq "$rounds"); do
   run 1 "$tmp/run-1"
   run 2 "$tmp/run-2"
   run 1 "$tmp/run-a" & run 1 "$tmp/run-b"; wait
-  one=$(stat "$tmp/run-1"); two=$(stat "$tmp/run-2")
+  one=$(figures "$tmp/run-1"); two=$(figures "$tmp/run-2")
   speedup=$(python3 -c "print(f'{${one%% *} / ${two%% *}:.2f}x')")
-  echo "| $r | $one | $two | $(stat "$tmp/run-a") | $(stat "$tmp/run-b") | $speedup |"
+  echo "| $r | $one | $two | $(figures "$tmp/run-a") | $(figures "$tmp/run-b") | $speedup |"
 done

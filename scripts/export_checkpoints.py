@@ -181,6 +181,11 @@ def is_optional(spec):
     return len(spec) > 3 and spec[3] == "optional"
 
 
+def optional_inputs(module, contract):
+    """The contract's optional inputs that `module` takes (an ablation variant may lack some)."""
+    return [n for n in module.input_names if any(s[0] == n and is_optional(s) for s in CONTRACTS[contract][0])]
+
+
 def contract_inputs(contract, present=None):
     """The input specs of an export: the required ones, and the optional ones in `present`."""
     ins = CONTRACTS[contract][0]
@@ -1173,7 +1178,7 @@ def export_vln(a, out):
             meta.update({"vln.tokenizer": tok_kind, "vln.pad_id": info["pad_id"]})
         if hasattr(module, "state_size"):  # a recurrent model's S (vln starts an episode with zeros)
             meta["vln.state_size"] = str(module.state_size)
-        optional = [n for n in module.input_names if any(s[0] == n and is_optional(s) for s in CONTRACTS[contract][0])]
+        optional = optional_inputs(module, contract)
         if tuple(x[0] for x in contract_inputs(contract, optional)) != tuple(module.input_names):
             fail(f"{stem}: the module's inputs {module.input_names} are not the `{contract}` contract's order")
         jobs.append((st, stem, module, arch, tok_json, meta, optional))

@@ -78,7 +78,7 @@ def probe_value(k, shape):
 
 def trace_file(module, stem, arch, tok_json, tmpdir, tag, fp16):
     contract = VM.STEMS[stem][0]
-    optional = [n for n in module.input_names if any(s[0] == n and E.is_optional(s) for s in E.CONTRACTS[contract][0])]
+    optional = E.optional_inputs(module, contract)
     make = E.vln_inputs(stem, module, arch, tok_json)
     case = make(E.vln_sizes(stem)[0])
     m, _, _ = E.trace(module, contract, case, Path(tmpdir) / f"{stem}.{tag}.onnx", optional, fp16=fp16)

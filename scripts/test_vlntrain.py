@@ -367,14 +367,18 @@ class RecoverCheckpoints(unittest.TestCase):
                     prm.add_(0.05 * torch.randn_like(prm))
             M.save_ckpt(cls.tmp / "ckpt/etpnav" / f"{stem}.pt", stem, arch, m, {"test": "recover"})
             cls.orig[stem] = (arch, m)
-        p = subprocess.run([sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(cls.tmp / "ckpt"),
-                            "--out", str(cls.tmp / "tree"), "--only", *[f"etpnav/{s}" for s in cls.stems]],
-                           capture_output=True, text=True)
+        p = cls.export(cls.tmp / "ckpt", cls.tmp / "tree")
         assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
 
     @classmethod
     def tearDownClass(cls):
         shutil.rmtree(cls.tmp, ignore_errors=True)
+
+    @classmethod
+    def export(cls, ckpt, tree, *extra):
+        """export_checkpoints.py vln of the ETPNav planner set in `ckpt` into `tree`."""
+        return subprocess.run([sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(ckpt), "--out", str(tree),
+                               *extra, "--only", *[f"etpnav/{s}" for s in cls.stems]], capture_output=True, text=True)
 
     def recover(self, tree, out):
         return subprocess.run([sys.executable, str(HERE / "recover_checkpoints.py"), "--tree", str(tree), "--out", str(out),
@@ -409,8 +413,7 @@ class RecoverCheckpoints(unittest.TestCase):
         for s in self.stems:
             if s != stem:
                 shutil.copy(self.tmp / "ckpt/etpnav" / f"{s}.pt", tmp / "ckpt/etpnav" / f"{s}.pt")
-        p = subprocess.run([sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(tmp / "ckpt"),
-                            "--out", str(tmp / "tree"), "--only", *[f"etpnav/{s}" for s in self.stems]], capture_output=True, text=True)
+        p = self.export(tmp / "ckpt", tmp / "tree")
         self.assertEqual(p.returncode, 0, p.stderr[-3000:])
         g = onnx.load(str(tmp / "tree/etpnav" / f"{stem}.onnx")).graph
         self.assertNotIn("depth_ln.bias", {i.name for i in g.initializer})
@@ -423,9 +426,7 @@ class RecoverCheckpoints(unittest.TestCase):
     def test_a_float32_export_recovers_exactly(self):
         stem = "planner"
         tmp = self.tmp / "fp32"
-        p = subprocess.run([sys.executable, str(HERE / "export_checkpoints.py"), "vln", "--ckpt", str(self.tmp / "ckpt"),
-                            "--out", str(tmp / "tree"), "--fp32", "--only", *[f"etpnav/{s}" for s in self.stems]],
-                           capture_output=True, text=True)
+        p = self.export(self.tmp / "ckpt", tmp / "tree", "--fp32")
         self.assertEqual(p.returncode, 0, p.stderr[-3000:])
         p = self.recover(tmp / "tree", tmp / "rec")
         self.assertEqual(p.returncode, 0, p.stdout[-3000:] + p.stderr[-3000:])
