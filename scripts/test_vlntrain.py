@@ -535,6 +535,34 @@ class AllWithDataCommands(unittest.TestCase):
         for tag in ("planner.round0", "planner.round1"):
             self.assertEqual(val[tag]["lr"], 5e-4, tag)
 
+    def test_a_wider_planner_starts_fresh_beside_warm_encoders(self):
+        self.assertEqual(self.p.returncode, 0, self.p.stdout[-4000:] + self.p.stderr[-4000:])
+        ckpt = self.tmp / "ckpt_wide"
+        shutil.rmtree(ckpt, ignore_errors=True)
+        shutil.copytree(self.tmp / "data/ckpt", ckpt)
+        before = M.read_ckpt(ckpt / "etpnav/text_encoder.pt")
+        base = [sys.executable, str(HERE / "train_models.py"), "planner", "--data", str(self.tmp / "data"), "--ckpt", str(ckpt),
+                "--logs", str(self.tmp / "logs_wide"), "--plots", str(self.tmp / "plots_wide"), "--arch", "tiny",
+                "--eval-every", "1", "--budget", "planner=2", "--sets", "etpnav", "--warm-start", "--no-export",
+                "--arch-set", "planner.width=32", "--arch-set", "planner.layers=2"]
+        p = subprocess.run(base, capture_output=True, text=True)  # without --fresh the shapes cannot load
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn("has architecture", p.stderr)
+        self.assertNotIn("Traceback", p.stderr)
+        p = subprocess.run(base + ["--fresh", "planner"], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 0, p.stdout[-3000:] + p.stderr[-3000:])
+        planner = M.read_ckpt(ckpt / "etpnav/planner.pt")
+        self.assertEqual((planner["arch"]["width"], planner["arch"]["layers"]), (32, 2))
+        self.assertEqual(planner["state_dict"]["img.weight"].shape[0], 32)
+        after = M.read_ckpt(ckpt / "etpnav/text_encoder.pt")
+        self.assertEqual(after["arch"], before["arch"])  # warm-started, trained on: same shapes, new weights
+        self.assertTrue(any(not torch.equal(after["state_dict"][k], v) for k, v in before["state_dict"].items()))
+        for bad, msg in (("planner.depth=3", "planner has no size 'depth'"), ("plannr.width=3", "no module 'plannr'"),
+                         ("planner.width=wide", "expected planner.width=<int>")):
+            p = subprocess.run(base[:3] + ["--data", str(self.tmp / "none"), "--arch-set", bad], capture_output=True, text=True)
+            self.assertNotEqual(p.returncode, 0, bad)
+            self.assertIn(msg, p.stderr, bad)
+
     def test_an_unknown_name_or_a_bad_value_is_refused(self):
         p = subprocess.run([sys.executable, str(HERE / "train_models.py"), "planner", "--data", str(self.tmp / "none"),
                             "--lr", "plannr=1e-3"], capture_output=True, text=True)

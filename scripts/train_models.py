@@ -269,6 +269,25 @@ def name_values(flag, given, known, what, parse):
     return out
 
 
+def arch_overrides(given):
+    """--arch-set STEM.KEY=INT: {stem: {key: int}}; the key must be an integer size of the stem's arch."""
+    out = {}
+    for x in given:
+        name, _, v = x.partition("=")
+        stem, _, key = name.partition(".")
+        if stem not in M.STEMS:
+            sys.exit(f"train_models: --arch-set {x}: no module {stem!r} ({', '.join(M.STEMS)})")
+        arch = M.arch_for(stem)
+        if not isinstance(arch.get(key), int) or isinstance(arch.get(key), bool) or key == "vocab":
+            sizes = [k for k, val in arch.items() if isinstance(val, int) and not isinstance(val, bool) and k != "vocab"]
+            sys.exit(f"train_models: --arch-set {x}: {stem} has no size {key!r} ({', '.join(sizes)})")
+        try:
+            out.setdefault(stem, {})[key] = int(v)
+        except ValueError:
+            sys.exit(f"train_models: --arch-set {x}: expected {name}=<int>")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("stage", choices=STAGE_ORDER + ["export", "all"])
@@ -288,6 +307,12 @@ def main(argv=None):
     ap.add_argument("--eval-every", type=int, default=250)
     ap.add_argument("--rounds", type=int, nargs="+", help="planner: train on these DAgger rounds only (default all)")
     ap.add_argument("--warm-start", action="store_true", help="planner: start every set from its chosen checkpoint (on a fresh machine: scripts/recover_checkpoints.py rebuilds them from models/trained)")
+    ap.add_argument("--arch-set", action="append", default=[], metavar="STEM.KEY=INT",
+                    help="change one size of a module's architecture (e.g. planner.width=128, planner.layers=3); "
+                         "it is saved in the checkpoint and exported as vln.arch")
+    ap.add_argument("--fresh", nargs="+", default=[], metavar="STEM",
+                    help="planner with --warm-start: build these modules from the seed (a changed --arch-set) "
+                         "and warm-start the rest of each set")
     ap.add_argument("--sets", nargs="+", choices=list(M.PLANNER_SETS), help="planner: only these sets")
     ap.add_argument("--tag", default="", help="one stage: appended to its log, plot, times and checkpoint-stage "
                                                "names, as `all` names its DAgger rounds (.round0, .round1)")
@@ -318,9 +343,13 @@ def main(argv=None):
     a.logs = a.logs or a.data / "logs"
     budgets = name_values("--budget", a.budget, TR.BUDGETS, "budget", int)
     rates = name_values("--lr", a.lr, TR.LR, "rate", float)
+    overrides = arch_overrides(a.arch_set)
+    unknown = [s for s in a.fresh if s not in M.STEMS]
+    if unknown:
+        sys.exit(f"train_models: --fresh {' '.join(unknown)}: no such module ({', '.join(M.STEMS)})")
     cfg = TR.Config(root=a.data, ckpt=a.ckpt, logs=a.logs, plots=a.plots, seed=a.seed, threads=a.threads,
                     arch=a.arch, smoke=a.smoke, budgets=budgets, rates=rates, eval_every=a.eval_every, rounds=a.rounds,
-                    warm_start=a.warm_start, planner_sets=a.sets)
+                    warm_start=a.warm_start, planner_sets=a.sets, arch_overrides=overrides, fresh=a.fresh)
     times = Times(a.logs / "times.json")
     summary = []  # (what, seconds or None, note)
     data = Data(a, times, summary)

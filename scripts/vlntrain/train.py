@@ -61,6 +61,8 @@ class Config:
     tag: str = ""  # appended to the stage's log, plot and times names (DAgger rounds: ".round1")
     warm_start: bool = False  # planner: start every set from its previous chosen checkpoint
     planner_sets: list = None  # planner: the sets to train (None: all of models.PLANNER_SETS)
+    arch_overrides: dict = field(default_factory=dict)  # {stem: {key: value}} over the preset (--arch-set)
+    fresh: list = field(default_factory=list)  # planner: stems built from the seed even with warm_start
 
     def __post_init__(self):
         if self.smoke:
@@ -130,6 +132,7 @@ class Stage:
 
     def build(self, stem):
         arch = M.arch_for(stem, self.cfg.arch)
+        arch.update(self.cfg.arch_overrides.get(stem, {}))
         self.archs[stem] = arch
         return M.build(stem, arch)
 
@@ -925,10 +928,11 @@ def stage_planner(cfg):
         seed_all(cfg.seed, cfg.threads)
         mods = {s: st.build(s) for s in stems}
         if cfg.warm_start:
-            missing = [s for s in stems if not ckpt_path(cfg.ckpt, name, s).is_file()]
+            warm = [s for s in stems if s not in cfg.fresh]
+            missing = [s for s in warm if not ckpt_path(cfg.ckpt, name, s).is_file()]
             if missing:
                 raise D.DataError(f"--warm-start: no previous checkpoints {[str(ckpt_path(cfg.ckpt, name, s)) for s in missing]}")
-            for s in stems:
+            for s in warm:
                 m, ck = M.load_ckpt(ckpt_path(cfg.ckpt, name, s))
                 if ck["arch"] != st.archs[s]:
                     raise D.DataError(f"--warm-start: {ckpt_path(cfg.ckpt, name, s)} has architecture {ck['arch']}, "
