@@ -551,6 +551,10 @@ class AllWithDataCommands(unittest.TestCase):
         self.assertNotIn("Traceback", p.stderr)
         p = subprocess.run(base + ["--fresh", "planner"], capture_output=True, text=True)
         self.assertEqual(p.returncode, 0, p.stdout[-3000:] + p.stderr[-3000:])
+        import json
+        val = json.loads((self.tmp / "logs_wide/planner_val_seen.json").read_text())
+        rec = next(iter(val.values()))
+        self.assertEqual((rec["fresh"], rec["arch_overrides"]), (["planner"], {"planner": {"width": 32, "layers": 2}}))
         planner = M.read_ckpt(ckpt / "etpnav/planner.pt")
         self.assertEqual((planner["arch"]["width"], planner["arch"]["layers"]), (32, 2))
         self.assertEqual(planner["state_dict"]["img.weight"].shape[0], 32)

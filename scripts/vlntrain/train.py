@@ -1004,7 +1004,8 @@ def stage_planner(cfg):
                       "parameters": sum(M.parameters(m) for m in run["mods"].values())}
                for name, run in runs.items()}
     write_val_summary(cfg, summary, {"train_datasets": train_ds, "val_datasets": val_ds, "rounds": sorted(rounds) if rounds else "all",
-                                     "steps": total, "seed": cfg.seed, "warm_start": cfg.warm_start, "lr": cfg.lr("planner")})
+                                     "steps": total, "seed": cfg.seed, "warm_start": cfg.warm_start, "lr": cfg.lr("planner"),
+                                     "fresh": list(cfg.fresh), "arch_overrides": cfg.arch_overrides})
     for name, r in summary.items():
         say(f"train[planner]: {name}: best val_seen teacher-forced accuracy {r['val_seen_acc']} (step {r.get('step')}), "
             f"{r['s_per_step']:.3f} s per step")
