@@ -277,9 +277,8 @@ def arch_overrides(given):
         stem, _, key = name.partition(".")
         if stem not in M.STEMS:
             sys.exit(f"train_models: --arch-set {x}: no module {stem!r} ({', '.join(M.STEMS)})")
-        arch = M.arch_for(stem)
-        if not isinstance(arch.get(key), int) or isinstance(arch.get(key), bool) or key == "vocab":
-            sizes = [k for k, val in arch.items() if isinstance(val, int) and not isinstance(val, bool) and k != "vocab"]
+        sizes = [k for k, val in M.arch_for(stem).items() if type(val) is int and k != "vocab"]  # not bools
+        if key not in sizes:
             sys.exit(f"train_models: --arch-set {x}: {stem} has no size {key!r} ({', '.join(sizes)})")
         try:
             out.setdefault(stem, {})[key] = int(v)
